@@ -362,7 +362,9 @@ def start(*kinds):
     global _POOL
     with _START:
         if _POOL is None:
-            _POOL = ThreadPoolExecutor(max_workers=2, thread_name_prefix="dynamo-compile")
+            # thorough: one thread — two order-2 reverse-mode rollout programs compiling at
+            # once exhausted the 24 GiB of the CI-sized machine (LLVM "Cannot allocate memory")
+            _POOL = ThreadPoolExecutor(max_workers=1 if THOROUGH else 2, thread_name_prefix="dynamo-compile")
             atexit.register(_POOL.shutdown, wait=False, cancel_futures=True)
         for kind in kinds:
             for name in NAMES:

@@ -140,30 +140,77 @@ def test_etdrk4_handles_the_stiff_torque_lag():
     assert not abs(float(rk4(jnp.zeros(1))[0])) < 1e3  # explicit RK4 blows up
 
 
+#: the batch of ct_rollouts: CT-1 ω_o = 30 and 50; CT-3 ω_o = 30; CT-3 without model error
+#: (ω_o = 30, empty integrator; ω_o = 50, preloaded integrator)
+CT_BATCH = dict(omega_o=[30.0, 50.0, 30.0, 30.0, 50.0], integral=[False, False, True, True, True],
+                model_error=[0.0, 0.0, 0.1, 0.0, 0.0], preload_integral=[False, False, False, False, True])
+
+
 @pytest.fixture(scope="module")
 def ct_rollouts():
-    """CT-1 ω_o = 30, CT-1 ω_o = 50, CT-3 ω_o = 30 for 400 published steps (0.06 s), one batch."""
-    kw = dict(t_stop=0.06, save_every=10)
-    ok = fc.simulate_ct([30.0, 50.0, 30.0], [False, False, True], [0.0, 0.0, 0.1], **kw)
-    near = fc.simulate_ct([30.0, 50.0, 30.0], [False, False, True], [0.0, 0.0, 0.1],
-                          singularity_threshold=0.78, on_singularity="flag", **kw)
+    """The runs of CT_BATCH for 400 published steps (0.06 s), one batch (one compiled program)."""
+    kw = dict(t_stop=0.06, save_every=10, **CT_BATCH)
+    ok = fc.simulate_ct(**kw)
+    near = fc.simulate_ct(singularity_threshold=0.78, on_singularity="flag", **kw)
     return ok, near
+
+
+def _initial_error(X0):
+    """e, ė, ë, e⃛ (4, 3) at t = 0 from the initial closed-loop state X0 (22,)."""
+    from dynamo.experiments.flexpar import initial_error
+
+    return initial_error(np.asarray(fc.desired_trajectory(0.0)), np.asarray(X0), fp.SYSTEM.check_params())
 
 
 def test_ct1_follows_linear_error_dynamics(ct_rollouts):
     """Eq 3.39: in CT-1 the task error is the solution of the linear ODE from e(0), to integration accuracy."""
     res, _ = ct_rollouts
-    p = fp.SYSTEM.check_params()
-    X0 = np.asarray(res.X[0, 0])
-    xd0 = np.asarray(fc.desired_trajectory(0.0))
-    from dynamo.experiments.flexpar import initial_error
-    e0 = initial_error(xd0, X0, p)
+    e0 = _initial_error(res.X[0, 0])
     for b, w in ((0, 30.0), (1, 50.0)):
         e_lin = fc.linear_error_solution(res.t, e0, np.asarray(fc.itae_gains(w, False)))
         dev = np.max(np.abs(np.asarray(res.error[b]) - e_lin), axis=0)
         # errors are 3-11 cm / rad and move by ~50 % over the window; agreement to 1e-8
         assert np.all(dev < 1e-8), (w, dev)
         assert np.max(np.abs(np.asarray(res.error[b])[-1] - e0[0])) > 1e-3  # the error really moved
+
+
+def test_ct3_without_model_error_follows_fifth_order_error_dynamics(ct_rollouts):
+    """With integral action the error solves e⁗ + C1 e⃛ + C2 ë + C3 ė + C4 e + C5 ∫e = 0
+    (eq 3.39 with Table 3.1's second column), from ∫e(0) = 0 or the preloaded −(C4/C5) e(0)."""
+    res, _ = ct_rollouts
+    e0 = _initial_error(res.X[0, 0])
+    for b, w, preload in ((3, 30.0, False), (4, 50.0, True)):
+        gains = np.asarray(fc.itae_gains(w, True))
+        start = np.asarray(fc.preloaded_integral(e0[0], gains)) if preload else np.zeros(3)
+        np.testing.assert_allclose(np.asarray(res.X[b, 0, 19:22]), start, rtol=1e-12)
+        e_lin = fc.linear_error_solution(res.t, e0, gains, integral_init=start)
+        dev = np.max(np.abs(np.asarray(res.error[b]) - e_lin), axis=0)
+        assert np.all(dev < 1e-8), (w, preload, dev)
+        assert np.max(np.abs(np.asarray(res.error[b])[-1] - e0[0])) > 1e-3
+
+
+def test_ct3_ideal_response_reaches_the_leg2_ik_singularity():
+    """Why CT-3 cannot be run as printed (docs/errata.md): from the thesis's initial error
+    with an empty integrator, the fifth-order response of eq 3.39 overshoots by 75 % and takes
+    the platform to (ω_o = 30) or beyond (ω_o = 50) the leg-2 IK singularity — for any
+    controller that realises eq 3.39. CT-1 and the preloaded CT-3 stay far from it."""
+    p = fp.SYSTEM.check_params()
+    e0 = _initial_error(fc.initial_state(fp.make_system("correct", fast=True), p))
+    t = np.linspace(0.0, 0.3, 601)
+    for w in (30.0, 50.0):
+        gains = fc.itae_gains(w, True)
+        preload = fc.preloaded_integral(e0[0], gains)
+        empty = fc.ideal_response_margins(t, e0, gains, p)
+        pre = fc.ideal_response_margins(t, e0, gains, p, integral_init=preload)
+        ct1 = fc.ideal_response_margins(t, e0, fc.itae_gains(w, False), p)
+        overshoot = lambda z: np.min(fc.linear_error_solution(t, e0, gains, integral_init=z) / e0[0])  # noqa: E731
+        assert overshoot(None) < -0.7 and overshoot(preload) > -0.05, (overshoot(None), overshoot(preload))
+        assert np.min(pre["ik_leg2"]) > 0.5 and np.min(ct1["ik_leg2"]) > 0.5
+        if w == 30.0:
+            assert 0.05 < np.min(empty["ik_leg2"]) < 0.1  # 0.097 at t = 0.126 s
+        else:
+            first_out = t[np.argmax(empty["leg_cosine"] > 1.0)]
+            assert np.max(empty["leg_cosine"]) > 1.0 and 0.06 < first_out < 0.075  # out of reach at 0.068 s
 
 
 def test_constraint_drift_and_finiteness(ct_rollouts):
@@ -177,7 +224,7 @@ def test_initial_torques_are_static(ct_rollouts):
     res, _ = ct_rollouts
     p = fp.SYSTEM.check_params()
     T0, phi0 = fp.static_torques(fp.SYSTEM, fp.initial_configuration(p), p)
-    np.testing.assert_allclose(res.X[:, 0, 16:19], np.broadcast_to(T0, (3, 3)), rtol=1e-12)
+    np.testing.assert_allclose(res.X[:, 0, 16:19], np.broadcast_to(T0, (5, 3)), rtol=1e-12)
 
 
 def test_rollout_approaching_singularity_is_reported(ct_rollouts):
@@ -185,7 +232,7 @@ def test_rollout_approaching_singularity_is_reported(ct_rollouts):
     _, near = ct_rollouts
     halted = np.asarray(near.halted_at)
     assert np.all(halted > 0)
-    assert [fc.HALT_REASONS[i] for i in np.asarray(near.halted_why)] == ["ik_leg2"] * 3
+    assert [fc.HALT_REASONS[i] for i in np.asarray(near.halted_why)] == ["ik_leg2"] * 5
     assert np.all(np.isfinite(np.asarray(near.X)))  # frozen, not NaN
     with pytest.raises(fp.SingularityError, match=r"stopped at t = 0\.0\d+ s .*ik_leg2 singularity"):
         fc.raise_if_halted(near, fc.STEP)
@@ -199,4 +246,4 @@ def test_config_validation(tmp_path):
     with pytest.raises(ConfigError, match="sweep.condition"):
         prepare_config(str(bad))
     _, prepared = prepare_config("configs/flexpar_ct.toml")
-    assert len(prepared["points"]) == 6
+    assert len(prepared["points"]) == 8

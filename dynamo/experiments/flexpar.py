@@ -13,13 +13,19 @@ Config (TOML)::
     model_error = 0.10                 # CT-2, CT-3: model parameters 10 % larger (section 5.4)
     [sweep]
     omega_o = [30.0, 50.0]             # rad/s
-    condition = ["CT-1", "CT-2", "CT-3"]
+    condition = ["CT-1", "CT-2", "CT-3", "CT-3p"]
+
+Conditions: CT-1 (no model error, no integral action), CT-2 (model error), CT-3 (model
+error and integral action, the integrator starting empty as the thesis's eq 3.38 reads) and
+CT-3p (CT-3 with the integrator preloaded, ∫e(0) = −(C4/C5) e(0); not in the thesis: from
+the thesis's initial error the empty-integrator response of eq 3.39 overshoots by 75 % and
+reaches the leg-2 IK singularity, see docs/errata.md).
 
 Every (ω_o, condition) pair of one variant runs as ONE vmapped batch. Writes
 ``metrics.json`` (per-run peaks, steady-state errors, constraint drift, CT-1 deviation from
-the linear error dynamics of eq 3.39), ``comparison.md`` (against Table 5.5 and eqs
-5.169–5.174) and per-run plots ``<variant>_<CT>_w<ω>.png`` (task errors, motor torques,
-deflections).
+the linear error dynamics of eq 3.39, the smallest singularity margin along the ideal
+response of eq 3.39), ``comparison.md`` (against Table 5.5 and eqs 5.169–5.174) and per-run
+plots ``<variant>_<CT>_w<ω>.png`` (task errors, motor torques, deflections).
 """
 
 from __future__ import annotations
@@ -31,7 +37,9 @@ import numpy as np
 from dynamo.errors import ConfigError
 from dynamo.experiments._config import Field, validate
 
-CONDITIONS = {"CT-1": (False, False), "CT-2": (False, True), "CT-3": (True, True)}  # (integral, model error)
+#: (integral action, model error, integrator preloaded)
+CONDITIONS = {"CT-1": (False, False, False), "CT-2": (False, True, False), "CT-3": (True, True, False),
+              "CT-3p": (True, True, True)}
 
 SCHEMA = {
     "experiment": Field(str, doc="experiment kind", choices=("flexpar",)),
@@ -48,7 +56,7 @@ SCHEMA = {
     },
     "sweep": {
         "omega_o": Field(list, [30.0, 50.0], "ITAE bandwidths, rad/s"),
-        "condition": Field(list, ["CT-1", "CT-2", "CT-3"], "CT-1, CT-2, CT-3"),
+        "condition": Field(list, ["CT-1", "CT-2", "CT-3", "CT-3p"], "CT-1, CT-2, CT-3, CT-3p"),
     },
 }
 
@@ -94,18 +102,21 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     omegas = [w for w, _ in points]
     integral = [CONDITIONS[c][0] for _, c in points]
     errors = [sim["model_error"] if CONDITIONS[c][1] else 0.0 for _, c in points]
+    preload = [CONDITIONS[c][2] for _, c in points]
     metrics = {"definitions": {
         "steady_state_error": "x_d - x at t_stop (m, m, deg)",
         "peak_torque_motor": "signed value of max |T_i / r_i| over the run (N m, motor side)",
         "peak_deflection_deg": "signed value of max |theta_i - phi_i| (deg)",
         "ct1_linear_deviation": "max_t |e(t) - e_lin(t)| with e_lin the solution of eq 3.39 from e(0) (m or rad)",
         "constraint_drift": "max_t |phi(q)| (m)",
+        "ideal_min_margin": "smallest singularity margin (and where: condition, t in s) along x_d - e_lin, with "
+                            "e_lin the solution of eq 3.39 for the run's gains and integrator start: model-free",
     }, "runs": []}
     for variant in cfg["variants"]:
         res = fc.simulate_ct(omegas, integral, errors, variant=variant, t_stop=sim["t_stop"], dt=sim["dt"],
                              save_every=sim["save_every"], params=cfg["params"] or None,
                              baumgarte=sim["baumgarte"], singularity_threshold=sim["singularity_threshold"],
-                             on_singularity="flag")
+                             on_singularity="flag", preload_integral=preload)
         plant = fp.make_system(variant, fast=True)
         p = plant.check_params(cfg["params"] or None)
         r = np.array([p["r1"], p["r2"], p["r3"]])
@@ -126,11 +137,16 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
                 "peak_deflection_deg": _signed_peak(defl),
                 "constraint_drift": float(np.max(np.asarray(res.constraint[b]))),
             }
+            gains = np.asarray(fc.itae_gains(w, CONDITIONS[cond][0]))
+            e0 = initial_error(np.asarray(fc.desired_trajectory(0.0)), X[0], p)
             if cond == "CT-1":
-                gains = np.asarray(fc.itae_gains(w, False))
-                e_lin = fc.linear_error_solution(t, initial_error(np.asarray(fc.desired_trajectory(0.0)), X[0], p), gains,
-                                                  period=fc.PERIOD)
+                e_lin = fc.linear_error_solution(t, e0, gains, period=fc.PERIOD)
                 run_metrics["ct1_linear_deviation"] = np.max(np.abs(err - e_lin), axis=0).tolist()
+            ideal = fc.ideal_response_margins(t, e0, gains, p, period=fc.PERIOD, integral_init=X[0, 19:22])
+            which = int(np.argmin([ideal[c].min() for c in fp.SINGULARITY_CONDITIONS]))
+            k = int(np.argmin(ideal[fp.SINGULARITY_CONDITIONS[which]]))
+            run_metrics["ideal_min_margin"] = [float(ideal[fp.SINGULARITY_CONDITIONS[which]][k]),
+                                               fp.SINGULARITY_CONDITIONS[which], float(t[k])]
             metrics["runs"].append(run_metrics)
             _plot(results, variant, cond, w, t, err, T / r, defl)
     results.write_text("comparison.md", comparison_table(metrics["runs"], published))
@@ -160,12 +176,21 @@ def comparison_table(runs, published) -> str:
     lines.append("|---|---|---|---|---|---|")
     fmt = lambda v: "-" if v is None else ", ".join(f"{x:.4g}" for x in v)  # noqa: E731
     for run in runs:
-        ref = published.TABLE_5_5.get((run["omega_o"], run["condition"]))
+        # CT-3p is our CT-3 with a preloaded integrator: compared with the thesis's CT-3 row
+        ref = published.TABLE_5_5.get((run["omega_o"], run["condition"].rstrip("p")))
         for key, label in (("peak_torque_motor", "peak T^a"), ("peak_deflection_deg", "peak deflection"),
                            ("steady_state_error", "steady-state error")):
             theirs = None if ref is None else ref[key if key != "steady_state_error" else "ss_error"]
             lines.append(f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {label} | "
                          f"{fmt(run[key])} | {fmt(theirs)} |")
+    lines += ["", "Run status: where a rollout stopped, and the smallest singularity margin along the *ideal*",
+              "response x_d - e_lin (e_lin: eq 3.39 for the run's gains from the initial error; model-free).", "",
+              "| variant | omega_o | CT | stopped | ideal response: min margin (condition, t) |", "|---|---|---|---|---|"]
+    for run in runs:
+        dt_note = "no" if run["halted_at_step"] < 0 else f"step {run['halted_at_step']} ({run['halted_reason']})"
+        m, cond, t_min = run["ideal_min_margin"]
+        lines.append(f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {dt_note} | "
+                     f"{m:.3g} ({cond}, {t_min:.3f} s) |")
     lines += ["", "| variant | initial torques T0 (N m) | eqs 5.169-5.171 | initial phi (rad) | eqs 5.172-5.174 |",
               "|---|---|---|---|---|"]
     seen = set()

@@ -327,7 +327,7 @@ def _rollout(plant, model, steps, save_every, X0, gains, p_plant, p_model, dt, b
 
 def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2, dt=STEP, save_every=10,
                 params=None, baumgarte=50.0, period=PERIOD, singularity_threshold=0.02,
-                on_singularity="raise"):
+                on_singularity="raise", preload_integral=False):
     """Closed-loop CT rollouts, vmapped over conditions (batch B).
 
     Args:
@@ -342,6 +342,12 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
         (state frozen) and is reported.
       on_singularity: "raise" (:class:`flexpar.SingularityError` naming the condition, the
         time and the configuration) or "flag" (return; see ``halted_at``).
+      preload_integral: (B,) or scalar bool. False (the thesis's setting as we read it): the
+        integrator starts empty, ∫e(0) = 0. True: ∫e(0) = −(C4/C5) e(0) (:func:`preloaded_integral`),
+        which cancels the initial position feedback; ignored without integral action. With an
+        empty integrator the fifth-order response of eq 3.39 from the thesis's initial error
+        overshoots by 75 % of it, which carries the platform to the leg-2 IK singularity
+        (docs/errata.md, CT-3); preloaded, the overshoot is 2–3 %.
 
     Returns: :class:`CTResult`.
 
@@ -362,15 +368,17 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
     steps = int(round(t_stop / dt))
     if steps < save_every or steps % save_every:
         steps = (max(steps, save_every) // save_every) * save_every
-    omega_o, integral, model_error = jnp.broadcast_arrays(
+    omega_o, integral, model_error, preload = jnp.broadcast_arrays(
         jnp.atleast_1d(jnp.asarray(omega_o, float)), jnp.atleast_1d(jnp.asarray(integral, bool)),
-        jnp.atleast_1d(jnp.asarray(model_error, float)))
+        jnp.atleast_1d(jnp.asarray(model_error, float)), jnp.atleast_1d(jnp.asarray(preload_integral, bool)))
     gains = jax.vmap(itae_gains)(omega_o, integral)
     p_models = jax.vmap(lambda e: model_params(p_plant, e))(model_error)
     X0 = initial_state(plant, p_plant)
-    fn = jax.vmap(lambda g, pm: _rollout(plant, plant, steps, save_every, X0, g, p_plant, pm, dt,
-                                         baumgarte, period, singularity_threshold))
-    Xs, errs, margins, cons, halted_at, why = fn(gains, p_models)
+    e0 = desired_trajectory(0.0, period)[0] - fp.task_coordinates(theta0, p_plant)
+    X0s = jax.vmap(lambda g, on: X0.at[19:22].set(jnp.where(on, preloaded_integral(e0, g), 0.0)))(gains, preload)
+    fn = jax.vmap(lambda x0, g, pm: _rollout(plant, plant, steps, save_every, x0, g, p_plant, pm, dt,
+                                             baumgarte, period, singularity_threshold))
+    Xs, errs, margins, cons, halted_at, why = fn(X0s, gains, p_models)
     t = dt * save_every * jnp.arange(Xs.shape[1])
     result = CTResult(t, Xs, errs, margins, cons, halted_at, why)
     if on_singularity == "raise":
@@ -378,10 +386,22 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
     return result
 
 
-def linear_error_solution(t, e_init, gains, period=None):
-    """Solution of eq 3.39 without integral term, e⁗ + C1 e⃛ + C2 ë + C3 ė + C4 e = 0, per task
-    coordinate, from ``e_init (4, 3)`` (e, ė, ë, e⃛ at t = 0): ``(len(t), 3)`` by the matrix
-    exponential of the companion matrix (numpy, float64).
+def preloaded_integral(e0, gains):
+    """∫e(0) = −(C4/C5) e(0) (3,): the integrator state that cancels the initial position
+    feedback, C4 e(0) + C5 ∫e(0) = 0 (0 without integral action, C5 = 0)."""
+    C4, C5 = gains[3], gains[4]
+    return jnp.where(C5 != 0, -C4 / jnp.where(C5 != 0, C5, 1.0), 0.0) * jnp.asarray(e0)
+
+
+def linear_error_solution(t, e_init, gains, period=None, integral_init=None):
+    """Solution of eq 3.39 per task coordinate from ``e_init (4, 3)`` (e, ė, ë, e⃛ at t = 0):
+    ``(len(t), 3)`` by the matrix exponential of the companion matrix (numpy, float64).
+
+    Without integral action (``gains[4] == 0``, Table 3.1's first column) the ODE is
+    e⁗ + C1 e⃛ + C2 ë + C3 ė + C4 e = 0; with it (C5 ≠ 0) it is the fifth-order
+    e⁗ + C1 e⃛ + C2 ë + C3 ė + C4 e + C5 ∫e = 0 in the state (∫e, e, ė, ë, e⃛), from
+    ``integral_init`` (3,) (default 0: the controller's integrator starts empty, as in
+    :func:`initial_state`).
 
     With ``period`` the desired jerk of eqs 5.165–5.167 drops from x⃛_d(T⁻) to 0 at t = T
     (x⁗_d has a delta there that a sampled controller never applies), so e⃛ jumps by
@@ -389,19 +409,63 @@ def linear_error_solution(t, e_init, gains, period=None):
     """
     from scipy.linalg import expm
 
-    C = np.asarray(gains)[:4]
-    A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-C[3], -C[2], -C[1], -C[0]]], float)
+    C = np.asarray(gains, float)
+    e_init = np.asarray(e_init, float)
+    if C.shape[0] > 4 and C[4] != 0.0:
+        A = np.diag(np.ones(4), 1)
+        A[4] = -C[4::-1]
+        start = np.concatenate([np.zeros((1, 3)) if integral_init is None else np.asarray(integral_init, float)[None],
+                                e_init])
+        row = 1  # e is the second state
+    else:
+        A = np.diag(np.ones(3), 1)
+        A[3] = -C[3::-1]
+        start, row = e_init, 0
     state_T = None
     if period is not None:
-        state_T = expm(A * period) @ np.asarray(e_init)
-        state_T[3] -= np.asarray(desired_trajectory(period, period))[3]
+        state_T = expm(A * period) @ start
+        state_T[row + 3] -= np.asarray(desired_trajectory(period, period))[3]
     out = np.empty((len(t), 3))
     for i, ti in enumerate(np.asarray(t)):
         if state_T is not None and ti > period:
-            out[i] = (expm(A * (ti - period)) @ state_T)[0]
+            out[i] = (expm(A * (ti - period)) @ state_T)[row]
         else:
-            out[i] = (expm(A * ti) @ np.asarray(e_init))[0]
+            out[i] = (expm(A * ti) @ start)[row]
     return out
+
+
+@jax.jit
+@functools.partial(jax.vmap, in_axes=(0, None))
+def _desired_poses(t, period):
+    return desired_trajectory(t, period)[0]
+
+
+@jax.jit
+@functools.partial(jax.vmap, in_axes=(0, None, None))
+def _margins_along(x, p, branch):
+    m = fp.singularity_margin(fp.inverse_kinematics(x, p, branch), p)
+    return m["drive"], m["ik_leg1"], m["ik_leg2"], jnp.max(jnp.abs(fp.ik_reachability(x, p)))
+
+
+def ideal_response_margins(t, e_init, gains, p, period=PERIOD, branch=fp.THESIS_BRANCH, integral_init=None):
+    """Where the *ideal* closed loop takes the platform: singularity margins along
+    x(t) = x_d(t) − e(t), with e(t) the solution of eq 3.39 (:func:`linear_error_solution`).
+
+    Model-free: it asks whether any controller that realises eq 3.39 with these gains from
+    ``e_init (4, 3)`` (and ``integral_init (3,)``, default 0) can stay regular, independent
+    of the plant and controller models.
+
+    Returns a dict of ``(len(t),)`` arrays: ``drive``, ``ik_leg1``, ``ik_leg2`` (as
+    :func:`flexpar.singularity_margin`; 0 at and beyond the workspace boundary, where the
+    IK cosines are clipped), ``leg_cosine`` (max |cos| of the two legs' IK, > 1 = out of
+    reach), and ``x`` ``(len(t), 3)``.
+    """
+    e = linear_error_solution(t, e_init, gains, period=period, integral_init=integral_init)
+    xd = np.asarray(_desired_poses(jnp.asarray(t, float), period))
+    x = jnp.asarray(xd - e)
+
+    drive, leg1, leg2, cosine = (np.asarray(a) for a in _margins_along(x, p, jnp.asarray(branch, x.dtype)))
+    return {"drive": drive, "ik_leg1": leg1, "ik_leg2": leg2, "leg_cosine": cosine, "x": np.asarray(x)}
 
 
 def raise_if_halted(result: CTResult, dt: float) -> None:
