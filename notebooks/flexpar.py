@@ -124,3 +124,34 @@ for w in (30.0, 50.0):
     plt.plot(ts, e[:, 2], "--", label=f"x3, omega_o={w:g}")
 plt.xlabel("t [s]"); plt.ylabel("e = x_d - x"); plt.legend(); plt.title("CT-1 task errors (eq 3.39)")
 plt.show()
+
+# %% [markdown]
+# ## Why CT-3 cannot run as printed (docs/errata.md)
+# With integral action the error obeys the fifth-order eq 3.39. Starting with an empty
+# integrator (∫e(0) = 0) from the thesis's initial error, that response overshoots by about
+# 75 % of the initial error (the fourth-order CT-1 loop: 2 %). Along the *ideal* path
+# x_d(t) − e(t) — no plant model involved — the leg-2 IK margin |sin θ4| collapses: to 0.097
+# at ω_o = 30 and to 0 (the pose leaves the workspace) at ω_o = 50. Preloading the
+# integrator with ∫e(0) = −(C4/C5) e(0) (condition "CT-3p") removes the overshoot.
+
+# %%
+ts = np.linspace(0, 0.3, 601)
+fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+for w, style in ((30.0, "-"), (50.0, "--")):
+    g = fc.itae_gains(w, True)
+    runs = {"CT-1 (4th order)": (fc.itae_gains(w, False), None),
+            "CT-3, empty integrator": (g, None),
+            "CT-3p, preloaded": (g, fc.preloaded_integral(e0[0], g))}
+    for (label, (gains, z0)), colour in zip(runs.items(), ("C0", "C3", "C2")):
+        e = fc.linear_error_solution(ts, e0, gains, integral_init=z0)
+        m = fc.ideal_response_margins(ts, e0, gains, p, integral_init=z0)
+        axes[0].plot(ts, e[:, 0] / e0[0, 0], style, color=colour, label=f"{label}, omega_o={w:g}")
+        axes[1].plot(ts, m["ik_leg2"], style, color=colour)
+        print(f"omega_o={w:g} {label:24s} min e1/e1(0) = {np.min(e[:, 0] / e0[0, 0]):+.3f}, "
+              f"min leg-2 margin {np.min(m['ik_leg2']):.3f} at t = {ts[np.argmin(m['ik_leg2'])]:.3f} s")
+axes[0].set_ylabel("e1 / e1(0)"); axes[1].set_ylabel("leg-2 IK margin |sin theta4| along x_d - e")
+for ax in axes:
+    ax.set_xlabel("t [s]")
+axes[0].legend(fontsize=7); axes[0].set_title("ideal error responses (eq 3.39)")
+axes[1].set_title("where they take the platform")
+plt.show()
