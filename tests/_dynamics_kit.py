@@ -362,8 +362,9 @@ def start(*kinds):
     global _POOL
     with _START:
         if _POOL is None:
-            # thorough: one thread — two order-2 reverse-mode rollout programs compiling at
-            # once exhausted the 24 GiB of the CI-sized machine (LLVM "Cannot allocate memory")
+            # thorough: one thread, so that only one order-2 program compiles at a time. With
+            # two threads LLVM failed with "Cannot allocate memory"; with one it still fails
+            # after ~40 min at 5.3 GB RSS (memory mappings, see README "Testing")
             _POOL = ThreadPoolExecutor(max_workers=1 if THOROUGH else 2, thread_name_prefix="dynamo-compile")
             atexit.register(_POOL.shutdown, wait=False, cancel_futures=True)
         for kind in kinds:
