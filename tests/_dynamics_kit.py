@@ -310,14 +310,44 @@ ROLLOUT_CI = ("continuum",)
 DYNAMICS_MODES = ("fwd", "rev") if THOROUGH else ("rev",)
 
 
+@functools.lru_cache(maxsize=None)
+def _derivative(f, mode):
+    """The function whose first derivatives ``check_grads`` checks at order 2, jitted.
+
+    As in ``jax.test_util.check_grads``: "fwd" → ``(primals, tangents) ↦ jax.jvp(f, ...)``,
+    "rev" → ``args ↦ vjp(f, args)(f(args))``. check_grads builds these as Python closures
+    and differentiates them eagerly, which re-derives and recompiles the programs at every
+    finite-difference evaluation (the thorough run ran out of memory mappings that way);
+    jitted and cached per function they compile once.
+    """
+    if mode == "fwd":
+        return jax.jit(lambda primals, tangents: jax.jvp(f, primals, tangents))
+
+    def f_vjp(*args):
+        out, pullback = jax.vjp(f, *args)
+        return pullback(out)
+
+    return jax.jit(f_vjp)
+
+
+def check_grads_jitted(f, args, order, modes, eps):
+    """``jax.test_util.check_grads(f, args, order, modes, eps=eps)``, the same checks, with
+    the derivative functions of order > 1 jitted once (:func:`_derivative`)."""
+    check_grads(f, args, order=1, modes=modes, eps=eps)
+    if order > 1:
+        for mode in modes:
+            df = _derivative(f, mode)
+            check_grads_jitted(df, (args, args) if mode == "fwd" else args, order - 1, modes, eps)
+
+
 def grad_check(name, q, qd):
     """check_grads of M and the bias at (q, qd) (order GRAD_ORDER, DYNAMICS_MODES), and of the
     rollout loss (thorough: both modes, order 2; ci: forward, order 1, ROLLOUT_CI only)."""
     dynamics, roll = grad_functions(name)
     s = zero_params(name)
-    check_grads(dynamics, (q, qd, s), order=GRAD_ORDER, modes=DYNAMICS_MODES, eps=FD_STEP)
+    check_grads_jitted(dynamics, (q, qd, s), GRAD_ORDER, DYNAMICS_MODES, FD_STEP)
     if THOROUGH:
-        check_grads(roll, (q, qd, s), order=2, modes=("fwd", "rev"), eps=FD_STEP)
+        check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP)
     elif name in ROLLOUT_CI:
         check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
 
@@ -362,9 +392,8 @@ def start(*kinds):
     global _POOL
     with _START:
         if _POOL is None:
-            # thorough: one thread, so that only one order-2 program compiles at a time. With
-            # two threads LLVM failed with "Cannot allocate memory"; with one it still fails
-            # after ~40 min at 5.3 GB RSS (memory mappings, see README "Testing")
+            # thorough: one thread, so that only one order-2 program compiles at a time (each
+            # takes minutes and thousands of memory mappings; see README "Testing")
             _POOL = ThreadPoolExecutor(max_workers=1 if THOROUGH else 2, thread_name_prefix="dynamo-compile")
             atexit.register(_POOL.shutdown, wait=False, cancel_futures=True)
         for kind in kinds:

@@ -18,7 +18,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 
 from dynamo._runtime import configure_xla_cpu  # noqa: E402
 
-configure_xla_cpu()  # XLA:CPU Eigen-pool hang workaround, before the backend starts
+configure_xla_cpu()  # XLA:CPU deadlock workarounds (dynamo/_runtime.py), before the backend starts
 
 import jax  # noqa: E402
 

@@ -7,7 +7,7 @@ import os
 import subprocess
 import sys
 
-# (XLA:CPU Eigen-pool hang on the 1000-state batch: conftest applies dynamo._runtime.)
+# (XLA:CPU batched-LAPACK deadlock on the 1000-state batch: conftest applies dynamo._runtime.)
 import jax
 import jax.numpy as jnp
 import mpmath as mp

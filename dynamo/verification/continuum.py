@@ -78,9 +78,9 @@ def _invariants(L, q, qd, p):
     return M, C, Mdot, b
 
 
-#: States per evaluation call. XLA:CPU's runtime wedged (every thread waiting, in 2 of 4
-#: full test runs, also with dynamo._runtime's flag) while materialising the 1000-state
-#: vmapped result in one piece; small chunks, each a separate call, avoid that.
+#: States per evaluation call. The 1000-state batch in one piece wedged XLA:CPU in 2 of 4
+#: full test runs (before dynamo._runtime set PJRT_NPROC=1; the batched determinants below
+#: are batched LAPACK LU calls, the deadlock described there). Chunks also bound memory.
 CHUNK = 100
 
 
