@@ -28,7 +28,13 @@ from dynamo import systems
 from dynamo._core import engine
 from dynamo._core.constraints import constraint_bias, constraint_jacobian
 
-NAMES = systems.names()
+#: ``DYNAMO_TEST_SYSTEMS=carm,phantom`` restricts the property tests to those systems (e.g. to
+#: split the thorough profile over processes: each process compiles only its systems' programs)
+_ONLY = [n for n in os.environ.get("DYNAMO_TEST_SYSTEMS", "").split(",") if n]
+if set(_ONLY) - set(systems.names()):
+    raise ValueError(f"DYNAMO_TEST_SYSTEMS: unknown systems {sorted(set(_ONLY) - set(systems.names()))}; "
+                     f"expected some of {', '.join(systems.names())}")
+NAMES = tuple(n for n in systems.names() if not _ONLY or n in _ONLY)
 BATCH = 4  # states per example: one compiled batch shape per system
 #: ``--hypothesis-profile=thorough`` (tests/conftest.py) also runs the order-2 gradient checks
 THOROUGH = settings.default.max_examples >= 100
