@@ -189,11 +189,11 @@ def _closed_form(name):
         return (lambda q, p: pub.mass_matrix(q, p),
                 lambda q, qd, p: pub.coriolis_matrix_corrected(q, qd, p) @ qd + pub.gravity_vector(q, p))
     if name == "carm":
-        from dynamo.published import carm as pub
+        from dynamo.published import carm as pub_carm
 
-        return (lambda q, p: pub.mass_matrix_eq2_25(q, p),
-                lambda q, qd, p: pub.coriolis_vector_eq2_26(q, qd, p)
-                + pub.gravity_vector_eq2_27(q, p, com_homogeneous=1.0))
+        return (lambda q, p: pub_carm.mass_matrix_eq2_25(q, p),
+                lambda q, qd, p: pub_carm.coriolis_vector_eq2_26(q, qd, p)
+                + pub_carm.gravity_vector_eq2_27(q, p, com_homogeneous=1.0))
     return None
 
 
@@ -255,7 +255,6 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
     from dynamo._core import engine
 
     model, system, _ = _model(name)
-    n = system.n_dof
     p = _fast._params(model, None, dtype)
     L = system.lagrangian
     for variant, form, layout in _dynamo_variants(name, model):

@@ -207,7 +207,6 @@ def make_ik_solver(
 
     fk_batch = jax.vmap(fk)
     feat_batch = jax.vmap(lambda T: _features(T, ell))
-    vv = lambda f: jax.vmap(jax.vmap(f, in_axes=(0, None)))  # noqa: E731  (B, S) x (B,)
 
     def screen(tf, key, k):
         """k seeds per target: the nearest candidate (in the residual metric) in each of k

@@ -12,6 +12,7 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import functools
+import json
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -80,9 +81,18 @@ def scale(value, n):
     return jnp.broadcast_to(jnp.asarray(value, float), (n,))
 
 
+#: ``DYNAMO_TEST_FIGURES_FILE=path``: SEEN is also rewritten there (JSON) at every record, so a
+#: long run that is stopped keeps the figures it reached (the printout comes only at exit)
+_FIGURES_FILE = os.environ.get("DYNAMO_TEST_FIGURES_FILE")
+
+
 def record(name, key, value, worst=max):
     slot = SEEN.setdefault(name, {})
     slot[key] = worst(slot.get(key, float(value)), float(value))
+    if _FIGURES_FILE:
+        with open(_FIGURES_FILE + ".tmp", "w") as f:
+            json.dump(SEEN, f, indent=1, sort_keys=True)
+        os.replace(_FIGURES_FILE + ".tmp", _FIGURES_FILE)
 
 
 @atexit.register
@@ -356,6 +366,11 @@ def grad_check(name, q, qd):
         check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP)
     elif name in ROLLOUT_CI:
         check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
+    _GRAD_STATES[name] = _GRAD_STATES.get(name, 0) + 1
+    record(name, f"count: states passing check_grads (order {GRAD_ORDER})", _GRAD_STATES[name])
+
+
+_GRAD_STATES: dict = {}
 
 
 def _energy_rollout(name):

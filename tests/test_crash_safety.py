@@ -99,7 +99,6 @@ def test_sigint_publishes_nothing(runs):
 
 
 def test_sigkill_leaves_only_a_hidden_folder_marked_incomplete(runs):
-    tmp = runs["tmp"]
     assert runs["killed"] == -signal.SIGKILL
     (name, files), = runs["after_kill"].items()
     assert name == ".killed.incomplete" and "INCOMPLETE" in files and "config.toml" in files, files

@@ -91,8 +91,6 @@ def prepare(raw: dict, path: str) -> dict:
 
 def run(prepared: dict, results, progress: bool = True) -> dict:
     """Run every variant's sweep as one vmapped batch; write metrics, comparison and plots."""
-    import jax.numpy as jnp
-
     from dynamo.published import flexpar as published  # the thesis's printed results (for the table only)
     from dynamo.systems import flexpar as fp
     from dynamo.systems import flexpar_control as fc

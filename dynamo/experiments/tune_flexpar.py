@@ -113,7 +113,6 @@ def ct_error_rollouts(variant, gains, model_error, *, dt, t_stop, save_every, ba
     import jax
     import jax.numpy as jnp
 
-    from dynamo.systems import flexpar as fp
     from dynamo.systems import flexpar_control as fc
 
     plant, p, X0 = _plant(variant, tuple(sorted((params or {}).items())))
@@ -151,7 +150,6 @@ def gains_of(theta, omega, integral):
 def run(prepared: dict, results, progress: bool = True) -> dict:
     import time
 
-    import jax
     import jax.numpy as jnp
     import optax
 

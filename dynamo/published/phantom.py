@@ -87,6 +87,7 @@ Known printed inconsistencies (transcribed as printed, NOT fixed)
 """
 
 import math
+from collections.abc import Callable, Mapping
 
 import jax.numpy as jnp
 
@@ -170,7 +171,7 @@ MATHEMATICA_NUMERIC_PARAMS.update(
 # Kinematics (kinematic spatial frame, eqs 2-5)
 # ---------------------------------------------------------------------------
 
-def forward_kinematics(q, params: "Mapping[str, float]"):
+def forward_kinematics(q, params: Mapping[str, float]):
     """Forward kinematic map g_st(theta), eq (10).
 
     Args:
@@ -197,7 +198,7 @@ def forward_kinematics(q, params: "Mapping[str, float]"):
     )
 
 
-def inverse_kinematics(p, params: "Mapping[str, float]"):
+def inverse_kinematics(p, params: Mapping[str, float]):
     """Inverse kinematics, eqs (11)-(20) (physical-workspace branch gamma, alpha > 0).
 
     Args:
@@ -220,7 +221,7 @@ def inverse_kinematics(p, params: "Mapping[str, float]"):
     return jnp.stack([theta1, theta2, theta3])
 
 
-def spatial_jacobian(q, params: "Mapping[str, float]"):
+def spatial_jacobian(q, params: Mapping[str, float]):
     """Spatial manipulator Jacobian J^s(theta), eq (21); columns (v; w), MLS order.
 
     Args:
@@ -248,7 +249,7 @@ def spatial_jacobian(q, params: "Mapping[str, float]"):
     )
 
 
-def body_jacobian(q, params: "Mapping[str, float]"):
+def body_jacobian(q, params: Mapping[str, float]):
     """Body manipulator Jacobian J^b(theta), eq (23); columns (v; w), MLS order.
 
     Args:
@@ -279,7 +280,7 @@ def body_jacobian(q, params: "Mapping[str, float]"):
 # Dynamics, eqs (80)-(94):  M(q) qdd + C(q, qd) qd + N(q) = tau
 # ---------------------------------------------------------------------------
 
-def mass_matrix(q, params: "Mapping[str, float]"):
+def mass_matrix(q, params: Mapping[str, float]):
     """Inertia matrix M(theta), eqs (80)-(85).
 
     M12 = M13 = M21 = M31 = 0 (eq 80).  Eq (81) uses 1/8 on all three bracketed
@@ -327,7 +328,7 @@ def mass_matrix(q, params: "Mapping[str, float]"):
     )
 
 
-def coriolis_matrix(q, qd, params: "Mapping[str, float]"):
+def coriolis_matrix(q, qd, params: Mapping[str, float]):
     """Coriolis/centrifugal matrix C(theta, theta_dot), eqs (86)-(92), as printed.
 
     C22 = C33 = 0 (eq 80), C21 = -C12 (89), C31 = -C13 (91), C23 from the
@@ -386,7 +387,7 @@ def coriolis_matrix(q, qd, params: "Mapping[str, float]"):
     )
 
 
-def gravity_vector(q, params: "Mapping[str, float]"):
+def gravity_vector(q, params: Mapping[str, float]):
     """Gravity torque vector N(theta), eqs (80), (93)-(94); N1 = 0.
 
     Args:
@@ -406,7 +407,7 @@ def gravity_vector(q, params: "Mapping[str, float]"):
     return jnp.stack([n1, n2, n3])
 
 
-def equations_of_motion(q, qd, qdd, params: "Mapping[str, float]"):
+def equations_of_motion(q, qd, qdd, params: Mapping[str, float]):
     """Joint torques tau = M(q) qdd + C(q, qd) qd + N(q), eq (80), from the printed M, C, N.
 
     Args:
@@ -437,7 +438,7 @@ def _k(p):
     return p["l1"] * (p["l2"] * p["ma"] + p["l3"] * p["mc"])
 
 
-TAU_NUMERIC_COEFFICIENTS: "dict[str, tuple[float, Callable[[Mapping[str, float]], float]]]" = {
+TAU_NUMERIC_COEFFICIENTS: dict[str, tuple[float, Callable[[Mapping[str, float]], float]]] = {
     # theta1'' coefficient in Tau1 = M11, eq (81):
     "M11_const": (
         0.00283279,
@@ -563,7 +564,7 @@ TAU_NUMERIC = tau_numeric
 # Errata (docs/errata.md) and the term structure of the printed numeric torques
 # ---------------------------------------------------------------------------
 
-def coriolis_matrix_corrected(q, qd, params: "Mapping[str, float]"):
+def coriolis_matrix_corrected(q, qd, params: Mapping[str, float]):
     """C of eqs (86)-(92) with erratum PH-1 applied: the sign of C32 (eq 92) reversed.
 
     C32 = -1/2 l1 (l2 ma + l3 mc) cos(th2 - th3) th2'.  Evidence (docs/errata.md): the

@@ -264,7 +264,7 @@ def thesis_defect_force(q, qd, p):
     """
     # Ṁ q̇ = d/dt(∂L/∂q̇) at q̈ = 0 (one JVP of the momentum; L is natural)
     M_dot_qd = jax.jvp(lambda q_: jax.grad(lagrangian_planar, argnums=1)(q_, qd, p), (q,), (qd,))[1]
-    c2, c24 = jnp.cos(q[1]), jnp.cos(q[1] + q[3])
+    c2 = jnp.cos(q[1])
     extra_g4 = p["g"] * (p["m2L"] * p["L2"] / 2 * c2 + p["m4L"] * p["L2"] * c2)
     link = M_dot_qd[:5].at[3].add(-extra_g4)
     return jnp.concatenate([link, jnp.zeros(3, q.dtype)])
