@@ -9,7 +9,8 @@ MuJoCo and Pinocchio on its exported MJCF).
 
 Implementations (``impl``) and their ``variant``:
   dynamo       ``engine`` (straightforward autodiff), ``linearized``, ``jacobian`` (vmapped),
-               ``jacobian_batch_last`` (structure of arrays) — see :mod:`dynamo.fast`;
+               ``jacobian_batch_last`` (structure of arrays), ``aba`` and ``aba_batch_last``
+               (articulated-body algorithm; q̈ and rollouts only) — see :mod:`dynamo.fast`;
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
   mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only);
@@ -47,7 +48,7 @@ DTYPES = ("float32", "float64")
 METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per_s",
            "forward_dynamics_states_per_s", "rollout_steps_per_s", "grad_rollout_s",
            "grad_rollout_peak_bytes")
-VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last")
+VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last")
 PIPELINES = ("mass_matrix", "bias", "coriolis", "forward_dynamics", "rollout", "grad")
 REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value",
                  "versions", "date")
@@ -243,7 +244,8 @@ def _dynamo_variants(name, model):
 
     if isinstance(model, SerialArm):
         return [("engine", "engine", "batch_first"), ("jacobian", "jacobian", "batch_first"),
-                ("jacobian_batch_last", "jacobian", "batch_last")]
+                ("jacobian_batch_last", "jacobian", "batch_last"), ("aba", "aba", "batch_first"),
+                ("aba_batch_last", "aba", "batch_last")]
     return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first")]
 
 
@@ -278,8 +280,8 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             x0 = jnp.concatenate([q, qd], axis=axis)
             pipelines["rollout"] = (lambda x: roll(p, x, jnp.asarray(dt, dtype))[0], (x0,), B * steps)
             for pname, (fn, args, count) in pipelines.items():
-                if pname not in pipes:
-                    continue
+                if pname not in pipes or (form == "aba" and pname in ("mass_matrix", "bias")):
+                    continue  # the articulated-body algorithm gives q̈ only
                 compiled, tc = _compile(fn, *args)
                 t = _best(lambda: _block(compiled(*args)), min_time)
                 metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
@@ -488,7 +490,8 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     base = dict(device_info(), versions=versions(),
                 date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                compilation_cache=bool(cache_dir), steps=steps, dt=dt)
+                compilation_cache=bool(cache_dir), steps=steps, dt=dt,
+                xla_flags=os.environ.get("XLA_FLAGS", ""), pjrt_nproc=os.environ.get("PJRT_NPROC", ""))
     rec = _Recorder(base, log)
     rec.jsonl, rec.variants = jsonl, tuple(variants)
     t_start = time.perf_counter()
@@ -549,6 +552,8 @@ def to_markdown(records: List[dict]) -> str:
         note = f"versions: {', '.join(f'{k} {v}' for k, v in sorted(first['versions'].items()))}; date {first['date']}"
         if "load_average" in first:
             note += f"; load average {first['load_average']}"
+        if first.get("xla_flags"):
+            note += f"; XLA_FLAGS {first['xla_flags']}"
         lines.append(note + "\n")
         lines.append("| system | dtype | batch | metric | dynamo (best variant) | "
                      + " | ".join(baselines) + " |")

@@ -14,6 +14,10 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
     rigid-body chains (``SerialArm``) only: M in Jacobian form and the bias in Newton–Euler
     form from forward JVPs of the body frames, no reverse mode; unrolled Cholesky
     (:func:`dynamo._core.fastdyn.rigid_body_dynamics`).
+``"aba"``
+    rigid-body chains only, q̈ only (forward dynamics and rollouts; no M or bias): the
+    articulated-body algorithm, O(n), unrolled over the links, no factorization
+    (:func:`dynamo._core.fastdyn.articulated_body_forward_dynamics`).
 ``"auto"`` (default)
     ``"jacobian"`` for a ``SerialArm``, else ``"linearized"``.
 
@@ -38,13 +42,13 @@ from dynamo._core import engine, fastdyn
 from dynamo._simulate import explicit_rk_step
 from dynamo.errors import InputError
 from dynamo.systems import System
-from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays
+from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays, joint_transform, motion_subspaces
 
 Array = jax.Array
 
 __all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "forward_dynamics", "rollout"]
 
-FORMS = ("auto", "engine", "linearized", "jacobian")
+FORMS = ("auto", "engine", "linearized", "jacobian", "aba")
 LAYOUTS = ("batch_first", "batch_last")
 
 
@@ -61,8 +65,8 @@ def _form(model, form: str) -> str:
         raise InputError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
     if form == "auto":
         return "jacobian" if isinstance(model, SerialArm) else "linearized"
-    if form == "jacobian" and not isinstance(model, SerialArm):
-        raise InputError(f"form 'jacobian' needs a rigid-body chain (SerialArm); "
+    if form in ("jacobian", "aba") and not isinstance(model, SerialArm):
+        raise InputError(f"form {form!r} needs a rigid-body chain (SerialArm); "
                          f"{_system(model).name!r} is a Lagrangian only: use 'linearized'")
     return form
 
@@ -98,6 +102,9 @@ def _params(model, params, dtype):
 # ---------------------------------------------------------------------------
 
 def _M_b(model, form, q, qd, p):
+    if form == "aba":
+        raise InputError("form 'aba' gives q̈ only (forward_dynamics, rollout); "
+                         "for M and the bias use form 'jacobian'")
     if form == "jacobian":
         mass, com, inertia, gravity = inertial_arrays(model.n_dof, p, q.dtype)
         return fastdyn.rigid_body_dynamics(lambda q_: frames(model, q_), q, qd, mass, com, inertia, gravity)
@@ -111,6 +118,11 @@ def _qdd(model, form, q, qd, u, p):
     s = _system(model)
     if form == "engine":
         return engine.forward_dynamics(s.lagrangian, q, qd, u, p, s.force, s.input_map)
+    if form == "aba":
+        mass, com, inertia, gravity = inertial_arrays(model.n_dof, p, q.dtype)
+        return fastdyn.articulated_body_forward_dynamics(
+            lambda i, qi: joint_transform(model, i, qi), motion_subspaces(model), q, qd, u,
+            mass, com, inertia, gravity)
     M, b = _M_b(model, form, q, qd, p)
     if form == "jacobian":
         return fastdyn.solve(M, u - b)
@@ -123,7 +135,7 @@ def _batched(fn, layout, ndim, form, n_out_matrix=False):
         return fn
     if layout == "batch_first":
         return jax.vmap(fn)
-    if form == "jacobian":
+    if form in ("jacobian", "aba"):
         return fn  # broadcast over the trailing batch axis natively
     return jax.vmap(fn, in_axes=-1, out_axes=-1)
 

@@ -19,6 +19,14 @@ worker. The earlier settings stay: ``--xla_cpu_multi_thread_eigen=false`` avoids
 re-entrancy in Eigen/FFT kernels (PyAutoFit issues #1528/#1530), and
 ``jax_cpu_enable_async_dispatch=False`` runs CPU computations on the calling thread. The
 cost is intra-op parallelism, which the test suite gets back from its xdist workers.
+
+A performance setting rides along: ``--xla_cpu_experimental_ynn_fusion_type=-reduce``
+(:data:`YNN_FLAG`). jaxlib 0.10.2 hands reductions to YNNPACK ("__ynn_fusion" custom
+fusions). On dynamo's batch-last kernels, which are broadcast products reduced over axes of
+length 3 to 6, those fusions made the compiled programs many times slower than XLA's own
+loop fusions: ``benchmarks/xla_cpu_ynn.py`` measures both settings. The flag keeps those
+reductions in XLA's loop fusions. It changes no results beyond summation order.
+
 Library imports never change process state; only entry points call
 :func:`configure_xla_cpu`, before JAX's backend starts.
 """
@@ -29,19 +37,30 @@ import os
 import sys
 
 FLAG = "--xla_cpu_multi_thread_eigen=false"
+YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 
-__all__ = ["configure_xla_cpu", "FLAG"]
+__all__ = ["configure_xla_cpu", "FLAG", "YNN_FLAG"]
 
 
-def configure_xla_cpu() -> None:
-    """Set ``PJRT_NPROC=1`` and add :data:`FLAG` to ``XLA_FLAGS`` (each unless the user set it).
+def _add_flag(flag: str) -> None:
+    name = flag.split("=")[0].lstrip("-")
+    flags = os.environ.get("XLA_FLAGS", "")
+    if name not in flags:  # a user's own setting wins
+        os.environ["XLA_FLAGS"] = (flags + " " + flag).strip()
 
-    Also sets ``JAX_CPU_ENABLE_ASYNC_DISPATCH=false`` (unless set), which JAX reads when
-    its CPU client is created. Must run before the first JAX computation (XLA reads these
-    once, at backend start); ``DYNAMO_XLA_EIGEN_THREADS=1`` opts out of all three (e.g.
-    for CPU benchmarks, which measure XLA's default threading).
+
+def configure_xla_cpu(threading: bool = True) -> None:
+    """Add :data:`YNN_FLAG` to ``XLA_FLAGS`` and, with ``threading``, set ``PJRT_NPROC=1``
+    and add :data:`FLAG` (each unless the user set it).
+
+    ``threading`` also sets ``JAX_CPU_ENABLE_ASYNC_DISPATCH=false`` (unless set), which JAX
+    reads when its CPU client is created. Must run before the first JAX computation (XLA
+    reads these once, at backend start). ``threading=False`` (``dynamo bench``, which
+    measures XLA's default threading) and ``DYNAMO_XLA_EIGEN_THREADS=1`` skip the three
+    threading settings.
     """
-    if os.environ.get("DYNAMO_XLA_EIGEN_THREADS") == "1":
+    _add_flag(YNN_FLAG)
+    if not threading or os.environ.get("DYNAMO_XLA_EIGEN_THREADS") == "1":
         return
     os.environ.setdefault("PJRT_NPROC", "1")
     os.environ.setdefault("JAX_CPU_ENABLE_ASYNC_DISPATCH", "false")
@@ -49,6 +68,4 @@ def configure_xla_cpu() -> None:
         sys.modules["jax"].config.update(
             "jax_cpu_enable_async_dispatch", os.environ["JAX_CPU_ENABLE_ASYNC_DISPATCH"].lower() in ("1", "true")
         )
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " " + FLAG).strip()
+    _add_flag(FLAG)

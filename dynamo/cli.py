@@ -68,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--pipelines", default=None, help="comma-separated subset of mass_matrix,bias,coriolis,"
                                                       "forward_dynamics,rollout,grad (default: all)")
     b.add_argument("--variants", default=None, help="dynamo variants to run: engine, linearized, jacobian, "
-                                                     "jacobian_batch_last (default: all that apply)")
+                                                     "jacobian_batch_last, aba, aba_batch_last "
+                                                     "(default: all that apply)")
     b.add_argument("--jsonl", default=None, metavar="FILE", help="also append each record to FILE as measured")
     b.add_argument("--batches", default=None, help="comma-separated batch sizes (default: 1,16,256,1024)")
     b.add_argument("--dtypes", default=None, help="float32 and/or float64 (default: float64)")
@@ -130,8 +131,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.command != "bench":  # benchmarks measure XLA's default CPU threading
-        configure_xla_cpu()  # before any computation: see dynamo/_runtime.py
+    # before any computation (dynamo/_runtime.py); benchmarks measure XLA's default threading
+    configure_xla_cpu(threading=args.command != "bench")
     if args.command is None:
         parser.print_help()
         return 2

@@ -49,7 +49,8 @@ def test_records_have_the_schema(result):
             "grad_rollout_s", "grad_rollout_peak_bytes"} <= metrics
     assert "compilation_cache" in records[0] and records[0]["steps"] == 10
     variants = {(r["system"], r["variant"]) for r in records if r["impl"] == "dynamo"}
-    assert {("arm2", "engine"), ("arm2", "jacobian"), ("arm2", "jacobian_batch_last"),
+    assert {("arm2", "engine"), ("arm2", "jacobian"), ("arm2", "jacobian_batch_last"), ("arm2", "aba"),
+            ("arm2", "aba_batch_last"),
             ("phantom", "engine"), ("phantom", "linearized")} <= variants
 
 

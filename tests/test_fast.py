@@ -1,7 +1,8 @@
 """dynamo.fast: every fast path against the straightforward engine path, float64, CPU.
 
 Fast forms: "jacobian" (M in Jacobian form, Newton–Euler bias from forward JVPs; serial
-arms), in both layouts (vmapped batch-first and batch-last broadcast), "linearized" (any
+arms) and "aba" (articulated-body algorithm, q̈ only; serial arms), in both layouts
+(vmapped batch-first and batch-last broadcast), "linearized" (any
 Lagrangian; PHANToM and C-Arm), the unrolled Cholesky, and unrolled RK4 stages. The
 reference is form="engine" (jax Hessian-style M, JVP bias, LAPACK Cholesky, scanned RK4 —
 the same numbers as dynamo.simulate, which is checked too). Relative errors ≤ 1e-12.
@@ -65,6 +66,16 @@ def test_jacobian_form_one_state(arm_case):
     assert _rel(M1, M[0]) <= REL and _rel(b1, b[0]) <= REL
 
 
+def test_articulated_body_form(arm_case):
+    """q̈ by the articulated-body algorithm (no M, no factorization) in both layouts and for
+    one state, against the engine's M⁻¹ (u − b)."""
+    arm, q, qd, u, M, b, qdd = arm_case
+    assert _rel(fast.forward_dynamics(arm, q, qd, u, form="aba"), qdd) <= REL
+    qdd2 = fast.forward_dynamics(arm, q.T, qd.T, u.T, form="aba", layout="batch_last")
+    assert qdd2.shape == (arm.n_dof, B) and _rel(qdd2.T, qdd) <= REL
+    assert _rel(fast.forward_dynamics(arm, q[0], qd[0], u[0], form="aba"), qdd[0]) <= REL
+
+
 @pytest.mark.parametrize("name", ["phantom", "carm"])
 def test_linearized_form(name):
     """q̈ (which needs both M and the bias) of the linearized form vs the engine."""
@@ -102,14 +113,16 @@ def test_rollout_engine_is_simulate(arm6, rollouts):
     assert _rel(jnp.swapaxes(ref[2], 0, 1), tr.q[:, 1:]) <= REL
 
 
-@pytest.mark.parametrize("layout, unroll", [("batch_first", False), ("batch_last", True)])
-def test_fast_rollouts(arm6, rollouts, layout, unroll):
+@pytest.mark.parametrize("form, layout, unroll", [("jacobian", "batch_first", False),
+                                                  ("jacobian", "batch_last", True),
+                                                  ("aba", "batch_last", False)])
+def test_fast_rollouts(arm6, rollouts, form, layout, unroll):
     q0, qd0, ref = rollouts
     if layout == "batch_last":
-        out = fast.rollout(arm6, q0.T, qd0.T, dt=1e-3, steps=20, layout=layout, unroll_stages=unroll)
+        out = fast.rollout(arm6, q0.T, qd0.T, dt=1e-3, steps=20, form=form, layout=layout, unroll_stages=unroll)
         out = [o.T for o in out]
     else:
-        out = fast.rollout(arm6, q0, qd0, dt=1e-3, steps=20, layout=layout, unroll_stages=unroll)
+        out = fast.rollout(arm6, q0, qd0, dt=1e-3, steps=20, form=form, layout=layout, unroll_stages=unroll)
     assert _rel(out[0], ref[0]) <= REL and _rel(out[1], ref[1]) <= REL
 
 
@@ -145,6 +158,10 @@ def test_bad_input_is_one_line(arm6):
     s = systems.load("phantom")
     with pytest.raises(errors.InputError, match="form 'jacobian' needs a rigid-body chain"):
         fast.dynamics(s, jnp.zeros(3), jnp.zeros(3), form="jacobian")
+    with pytest.raises(errors.InputError, match="form 'aba' needs a rigid-body chain"):
+        fast.forward_dynamics(s, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), form="aba")
+    with pytest.raises(errors.InputError, match="form 'aba' gives q̈ only"):
+        fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), form="aba")
     with pytest.raises(errors.InputError, match="form must be one of"):
         fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), form="hessian")
     with pytest.raises(errors.InputError, match="layout must be one of"):

@@ -16,16 +16,27 @@ def test_entry_point_settings_are_applied():
     assert os.environ.get("PJRT_NPROC") == "1"
     assert "--xla_cpu_multi_thread_eigen=false" in os.environ.get("XLA_FLAGS", "")
     assert os.environ.get("JAX_CPU_ENABLE_ASYNC_DISPATCH") == "false"
+    assert "--xla_cpu_experimental_ynn_fusion_type=-reduce" in os.environ.get("XLA_FLAGS", "")
 
 
 def test_configure_respects_user_settings(monkeypatch):
     from dynamo._runtime import configure_xla_cpu
 
     monkeypatch.setenv("PJRT_NPROC", "4")
-    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true --xla_cpu_experimental_ynn_fusion_type=")
     configure_xla_cpu()
     assert os.environ["PJRT_NPROC"] == "4"
-    assert os.environ["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true --xla_cpu_experimental_ynn_fusion_type="
+
+
+def test_benchmark_settings_keep_the_default_threading(monkeypatch):
+    from dynamo._runtime import configure_xla_cpu
+
+    for name in ("PJRT_NPROC", "JAX_CPU_ENABLE_ASYNC_DISPATCH", "XLA_FLAGS"):
+        monkeypatch.delenv(name, raising=False)
+    configure_xla_cpu(threading=False)  # what `dynamo bench` does
+    assert "PJRT_NPROC" not in os.environ and "JAX_CPU_ENABLE_ASYNC_DISPATCH" not in os.environ
+    assert os.environ["XLA_FLAGS"] == "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 
 
 def test_two_concurrent_batched_solves_finish():

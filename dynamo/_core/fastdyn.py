@@ -37,8 +37,9 @@ from dynamo._core import engine
 
 Array = jax.Array
 
-__all__ = ["cholesky_solve", "UNROLL_MAX", "lagrangian_dynamics", "rigid_body_dynamics",
-           "rigid_body_mass_matrix", "solve"]
+__all__ = ["articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX", "lagrangian_dynamics",
+           "matmul_trailing", "matvec_trailing", "rigid_body_dynamics", "rigid_body_mass_matrix", "solve",
+           "tail"]
 
 #: Largest n for which :func:`solve` unrolls the Cholesky factorization.
 UNROLL_MAX = 12
@@ -122,14 +123,46 @@ def _skew_vee(R: Array, Rdd: Array) -> Array:
     return 0.5 * jnp.stack([w(2, 1) - w(1, 2), w(0, 2) - w(2, 0), w(1, 0) - w(0, 1)], axis=1)
 
 
-def _tail(c: Array, nb: int) -> Array:
+# ---------------------------------------------------------------------------
+# Broadcast algebra with the batch axes TRAILING: ``A (r, k, *b)``, ``v (k, *b)``; either
+# operand may have fewer trailing axes (a constant broadcasts). No dot_general: on a
+# batch-last stack these are elementwise products and short reductions XLA fuses.
+# ---------------------------------------------------------------------------
+
+def tail(c: Array, nb: int) -> Array:
+    """``c`` with ``nb`` trailing singleton axes, to broadcast against a trailing batch."""
     return jnp.reshape(c, jnp.shape(c) + (1,) * nb)
+
+
+def matmul_trailing(A: Array, B: Array) -> Array:
+    """``A B`` of ``A (r, k, *b)``, ``B (k, c, *b)`` → ``(r, c, *b)``."""
+    return (A[:, :, None] * B[None, :, :]).sum(1)
+
+
+def matvec_trailing(A: Array, v: Array) -> Array:
+    """``A v`` of ``A (r, k, *b)``, ``v (k, *b)`` → ``(r, *b)``."""
+    return (A * v[None, :]).sum(1)
+
+
+def _transpose(A: Array) -> Array:
+    return jnp.swapaxes(A, 0, 1)
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """``a × b`` of ``(3, *b)`` vectors."""
+    return jnp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _skew(a: Array) -> Array:
+    """``[a]×`` of ``a (3, *b)`` → ``(3, 3, *b)``."""
+    z = jnp.zeros_like(a[0])
+    return jnp.stack([jnp.stack([z, -a[2], a[1]]), jnp.stack([a[2], z, -a[0]]), jnp.stack([-a[1], a[0], z])])
 
 
 def _com_frames(frames: Callable, com: Array, nb: int):
     def f(q):
         R, x = frames(q)
-        c = x + (R * _tail(com, nb)[:, None]).sum(2)  # x + R com, (k, 3, *b)
+        c = x + (R * tail(com, nb)[:, None]).sum(2)  # x + R com, (k, 3, *b)
         return c, R
 
     return f
@@ -138,7 +171,7 @@ def _com_frames(frames: Callable, com: Array, nb: int):
 def _jacobians(f, q: Array):
     """``J_c (n, k, 3, *b)``, ``J_ω (n, k, 3, *b)`` by n forward JVPs, and the primal."""
     n = q.shape[0]
-    basis = jnp.broadcast_to(_tail(jnp.eye(n, dtype=q.dtype), q.ndim - 1), (n,) + q.shape)
+    basis = jnp.broadcast_to(tail(jnp.eye(n, dtype=q.dtype), q.ndim - 1), (n,) + q.shape)
     (c, R) = f(q)
     Jc, JR = jax.vmap(lambda t: jax.jvp(f, (q,), (t,))[1])(basis)
     Jw = jax.vmap(lambda dR: _omega(R, dR))(JR)
@@ -146,8 +179,8 @@ def _jacobians(f, q: Array):
 
 
 def _mass_from_jacobians(Jc, Jw, mass, inertia, nb):
-    m = _tail(mass, nb)[None, :, None]  # (1, k, 1, *1)
-    IJw = (_tail(inertia, nb)[None] * Jw[:, :, None, :]).sum(3)  # (n, k, 3, *b)
+    m = tail(mass, nb)[None, :, None]  # (1, k, 1, *1)
+    IJw = (tail(inertia, nb)[None] * Jw[:, :, None, :]).sum(3)  # (n, k, 3, *b)
     Mt = ((m * Jc)[:, None] * Jc[None, :]).sum((2, 3))
     Mr = (Jw[:, None] * IJw[None, :]).sum((2, 3))
     return Mt + Mr
@@ -182,13 +215,103 @@ def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com:
     _, ((cd, Rd), (cdd0, Rdd0)) = jax.jvp(inner, (q,), (qd,))
     omega = _omega(R, Rd)  # (k, 3, *b)
     alpha0 = _skew_vee(R, Rdd0)
-    I = _tail(inertia, nb)  # noqa: E741
+    I = tail(inertia, nb)  # noqa: E741
     Iw = (I * omega[:, None]).sum(2)
     Ia = (I * alpha0[:, None]).sum(2)
     torque = Ia + jnp.cross(omega, Iw, axis=1)
-    force = _tail(mass, nb)[:, None] * (cdd0 - _tail(gravity, nb)[None])
+    force = tail(mass, nb)[:, None] * (cdd0 - tail(gravity, nb)[None])
     b = (Jc * force[None]).sum((1, 2)) + (Jw * torque[None]).sum((1, 2))
     return M, b
+
+
+# ---------------------------------------------------------------------------
+# Articulated-body algorithm (Featherstone 2008, Table 7.1), unrolled over the links
+# ---------------------------------------------------------------------------
+
+def _spatial_inertia(m: Array, c: Array, I_c: Array) -> Array:
+    """6×6 spatial inertia at the body origin (motion ``(ω, v)`` → momentum ``(n, h)``):
+    ``[[I_c + m [c]×[c]×ᵀ, m [c]×], [m [c]×ᵀ, m 1]]`` (unbatched, body axes)."""
+    cx = _skew(c)
+    top = jnp.concatenate([I_c + m * cx @ cx.T, m * cx], axis=1)
+    bottom = jnp.concatenate([m * cx.T, m * jnp.eye(3, dtype=c.dtype)], axis=1)
+    return jnp.concatenate([top, bottom], axis=0)
+
+
+def _motion_transform(R: Array, t: Array) -> Array:
+    """``X (6, 6, *b)`` taking motion vectors from parent to body coordinates, for the body
+    frame ``x_parent = R x_body + t``: ``ω_b = Rᵀ ω_p``, ``v_b = Rᵀ (v_p − t × ω_p)``."""
+    E = _transpose(R)
+    lower = -matmul_trailing(E, _skew(t))
+    zero = jnp.zeros_like(E)
+    return jnp.concatenate([jnp.concatenate([E, zero], axis=1), jnp.concatenate([lower, E], axis=1)], axis=0)
+
+
+def _cross_motion(v: Array, m: Array) -> Array:
+    """``v ×ₘ m`` of spatial motion vectors ``(6, *b)``."""
+    return jnp.concatenate([_cross(v[:3], m[:3]), _cross(v[:3], m[3:]) + _cross(v[3:], m[:3])])
+
+
+def _cross_force(v: Array, f: Array) -> Array:
+    """``v ×* f``: spatial motion ``v`` acting on a spatial force ``f`` (``(6, *b)``)."""
+    return jnp.concatenate([_cross(v[:3], f[:3]) + _cross(v[3:], f[3:]), _cross(v[:3], f[3:])])
+
+
+def articulated_body_forward_dynamics(joint_transform: Callable, S: Array, q: Array, qd: Array,
+                                      tau: Array, mass: Array, com: Array, inertia: Array,
+                                      gravity: Array) -> Array:
+    """``q̈ = M⁻¹ (τ − C q̇ − G)`` of a serial chain of 1-DOF joints by the articulated-body
+    algorithm: O(n), no mass matrix, no factorization, no derivatives.
+
+    The three passes are unrolled over the links in Python (n is small); every operation is
+    an elementwise product or a reduction over an axis of length ≤ 6, broadcast over the
+    trailing batch axes, so one state ``q (n,)`` and a batch-last stack ``q (n, *b)`` run the
+    same code. Same dynamics as :func:`rigid_body_dynamics` (bodies with the inertial
+    parameters below, world gravity), tested against the engine to 1e-12.
+
+    Args:
+      joint_transform: ``(i, q_i (*b)) ↦ (R (3, 3, *b), t (3, *b))``, body ``i``'s frame in
+        its parent's (the world for ``i = 0``): ``x_parent = R x_body + t``.
+      S: ``(n, 6)`` joint motion subspaces in body axes, angular part first (a hinge about
+        unit axis ``a`` through point ``p``: ``(a, p × a)``); constant.
+      q, qd, tau: ``(n, *b)`` rad, rad/s, N m (joint torques).
+      mass ``(n,)`` kg, com ``(n, 3)`` m (body axes), inertia ``(n, 3, 3)`` kg m² about the
+        centre of mass in body axes, gravity ``(3,)`` m/s² in the world (unbatched).
+
+    Returns:
+      ``q̈ (n, *b)`` rad/s².
+    """
+    n = q.shape[0]
+    nb = q.ndim - 1
+    S = jnp.asarray(S, q.dtype)
+    s_col = [tail(S[i], nb) for i in range(n)]  # (6, *1)
+    X, c, U, D, u = [None] * n, [None] * n, [None] * n, [None] * n, [None] * n
+    IA, pA = [None] * n, [None] * n
+    v = None
+    for i in range(n):  # pass 1: velocities, velocity-product accelerations, bias forces
+        X[i] = _motion_transform(*joint_transform(i, q[i]))
+        vj = s_col[i] * qd[i][None]
+        v = vj if v is None else matvec_trailing(X[i], v) + vj
+        c[i] = _cross_motion(v, vj)
+        I_i = tail(_spatial_inertia(mass[i], com[i], inertia[i]), nb)
+        IA[i] = I_i
+        pA[i] = _cross_force(v, matvec_trailing(I_i, v))
+    for i in reversed(range(n)):  # pass 2: articulated inertias and bias forces
+        U[i] = matvec_trailing(IA[i], s_col[i])
+        D[i] = (s_col[i] * U[i]).sum(0)
+        u[i] = tau[i] - (s_col[i] * pA[i]).sum(0)
+        if i > 0:
+            Ia = IA[i] - U[i][:, None] * U[i][None, :] / D[i]
+            pa = pA[i] + matvec_trailing(Ia, c[i]) + U[i] * (u[i] / D[i])[None]
+            XT = _transpose(X[i])
+            IA[i - 1] = IA[i - 1] + matmul_trailing(XT, matmul_trailing(Ia, X[i]))
+            pA[i - 1] = pA[i - 1] + matvec_trailing(XT, pa)
+    a = tail(jnp.concatenate([jnp.zeros(3, q.dtype), -gravity.astype(q.dtype)]), nb)  # base: −g
+    qdd = [None] * n
+    for i in range(n):  # pass 3: accelerations
+        a = matvec_trailing(X[i], a) + c[i]
+        qdd[i] = (u[i] - (U[i] * a).sum(0)) / D[i]
+        a = a + s_col[i] * qdd[i][None]
+    return jnp.stack(qdd)
 
 
 def forward_dynamics(M: Array, b: Array, Q: Array) -> Array:

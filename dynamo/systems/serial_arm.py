@@ -35,13 +35,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamo._core.fastdyn import matmul_trailing, matvec_trailing, tail
 from dynamo._core.rigid_body import parallel_axis, rigid_body_energies
 from dynamo.errors import InputError
 from dynamo.systems._system import System
 
 Array = jax.Array
 
-__all__ = ["SerialArm", "from_mjcf", "generate", "frames", "inertial_arrays", "N_MIN", "N_MAX"]
+__all__ = ["SerialArm", "from_mjcf", "generate", "frames", "joint_transform", "motion_subspaces",
+           "inertial_arrays", "N_MIN", "N_MAX"]
 
 N_MIN, N_MAX = 2, 12
 _INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")
@@ -56,23 +58,39 @@ def _quat_to_mat(q) -> np.ndarray:
     ])
 
 
-# ---------------------------------------------------------------------------
-# Broadcast algebra on (3, 3, *batch) / (3, *batch) arrays: batch axes TRAILING
-# ---------------------------------------------------------------------------
+# Broadcast algebra on (3, 3, *batch) / (3, *batch) arrays (batch axes TRAILING) lives in
+# dynamo._core.fastdyn: matmul_trailing, matvec_trailing, tail.
 
-def _mm(A: Array, B: Array) -> Array:
-    """``A B`` for ``(3, 3, *b)`` stacks (either may have fewer trailing axes)."""
-    return (A[:, :, None] * B[None, :, :]).sum(1)
-
-
-def _mv(A: Array, v: Array) -> Array:
-    """``A v`` for ``A (3, 3, *b)``, ``v (3, *b)``."""
-    return (A * v[None, :]).sum(1)
+def _axis_matrices(arm: "SerialArm"):
+    """Skew matrices ``K_i`` of the hinge axes and ``K_i²`` (numpy, ``(n, 3, 3)`` each)."""
+    K = np.stack([np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]]) for a in arm.axis])
+    return K, np.einsum("kij,kjl->kil", K, K)
 
 
-def _tail(c: Array, nb: int) -> Array:
-    """A constant with ``nb`` trailing singleton axes, to broadcast against a batch."""
-    return jnp.reshape(c, jnp.shape(c) + (1,) * nb)
+def _joint_transform(pos, rot, K1, K2, jpos, qi):
+    """Body frame in its parent's at joint value ``qi (*b)``: ``(R (3, 3, *b), t (3, *b))``,
+    ``x_parent = R x_body + t``, i.e. ``(pos, rot) · T(jpos) · Rot(axis, qi) · T(−jpos)``
+    (Rodrigues: ``Rot = 1 + sin qi K + (1 − cos qi) K²``)."""
+    nb = jnp.ndim(qi)
+    s, c = jnp.sin(qi)[None, None], jnp.cos(qi)[None, None]
+    rotation = tail(jnp.eye(3, dtype=qi.dtype), nb) + s * tail(K1, nb) + (1 - c) * tail(K2, nb)
+    R = matmul_trailing(tail(rot, nb), rotation)
+    t = tail(pos + rot @ jpos, nb) - matvec_trailing(R, tail(jpos, nb))
+    return R, t
+
+
+def joint_transform(arm: "SerialArm", i: int, qi: Array):
+    """Body ``i``'s frame in its parent's (the world for ``i = 0``) at joint value ``qi``:
+    ``(R (3, 3, *b), t (3, *b))`` with ``x_parent = R x_body + t``; ``qi`` scalar or ``(*b)``."""
+    K1, K2 = _axis_matrices(arm)
+    c = lambda a: jnp.asarray(a, qi.dtype)  # noqa: E731
+    return _joint_transform(c(arm.pos[i]), c(arm.rot[i]), c(K1[i]), c(K2[i]), c(arm.jpos[i]), qi)
+
+
+def motion_subspaces(arm: "SerialArm") -> np.ndarray:
+    """Joint motion subspaces ``S_i = (axis_i, jpos_i × axis_i)`` in body axes, ``(n, 6)``
+    (angular part first; the hinge's velocity at the body origin per unit q̇_i)."""
+    return np.concatenate([arm.axis, np.cross(arm.jpos, arm.axis)], axis=1)
 
 
 def frames(arm: "SerialArm", q: Array):
@@ -85,22 +103,17 @@ def frames(arm: "SerialArm", q: Array):
     nb = q.ndim - 1
     batch = q.shape[1:]
     c = lambda a: jnp.asarray(a, dtype)  # noqa: E731
-    K = np.stack([np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]]) for a in arm.axis])
-    xs = (c(arm.pos), c(arm.rot), c(K), c(np.einsum("kij,kjl->kil", K, K)), c(arm.jpos), q)
-    eye = _tail(jnp.eye(3, dtype=dtype), nb)
+    K1, K2 = _axis_matrices(arm)
+    xs = (c(arm.pos), c(arm.rot), c(K1), c(K2), c(arm.jpos), q)
 
     def link(carry, x):
         R, p = carry
-        pos, rot, K1, K2, jpos, qi = x
-        p = p + _mv(R, _tail(pos, nb))
-        R = _mm(R, _tail(rot, nb))
-        anchor = p + _mv(R, _tail(jpos, nb))
-        s, cth = jnp.sin(qi)[None, None], jnp.cos(qi)[None, None]
-        R = _mm(R, eye + s * _tail(K1, nb) + (1 - cth) * _tail(K2, nb))
-        p = anchor - _mv(R, _tail(jpos, nb))
+        R_rel, t = _joint_transform(*x)
+        p = p + matvec_trailing(R, t)
+        R = matmul_trailing(R, R_rel)
         return (R, p), (R, p)
 
-    R0 = jnp.broadcast_to(eye, (3, 3) + batch)
+    R0 = jnp.broadcast_to(tail(jnp.eye(3, dtype=dtype), nb), (3, 3) + batch)
     p0 = jnp.zeros((3,) + batch, dtype)
     _, (R, p) = jax.lax.scan(link, (R0, p0), xs)
     return R, p
