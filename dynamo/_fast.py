@@ -19,7 +19,9 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
     articulated-body algorithm, O(n), unrolled over the links, no factorization
     (:func:`dynamo._core.fastdyn.articulated_body_forward_dynamics`).
 ``"auto"`` (default)
-    ``"jacobian"`` for a ``SerialArm``, else ``"linearized"``.
+    for a ``SerialArm``: ``"aba"`` for q̈ and rollouts, ``"jacobian"`` for M and the bias
+    (the fastest of each on the 2-core CPU, ``benchmarks/results/cpu-2026-12-18``); else
+    ``"linearized"``.
 
 ``layout`` says where the batch axis is: ``"batch_first"`` (``q (B, n)``, vmapped, like
 the rest of dynamo) or ``"batch_last"`` (``q (n, B)``: structure of arrays; the
@@ -60,11 +62,13 @@ def _system(model) -> System:
     raise InputError(f"model must be a dynamo System or a SerialArm, got {type(model).__name__}")
 
 
-def _form(model, form: str) -> str:
+def _form(model, form: str, qdd_only: bool = False) -> str:
     if form not in FORMS:
         raise InputError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
     if form == "auto":
-        return "jacobian" if isinstance(model, SerialArm) else "linearized"
+        if isinstance(model, SerialArm):
+            return "aba" if qdd_only else "jacobian"
+        return "linearized"
     if form in ("jacobian", "aba") and not isinstance(model, SerialArm):
         raise InputError(f"form {form!r} needs a rigid-body chain (SerialArm); "
                          f"{_system(model).name!r} is a Lagrangian only: use 'linearized'")
@@ -170,7 +174,7 @@ def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout
     """``q̈ = M⁻¹ (Q − b)`` (rad/s²), ``u`` the generalized force (or the system's input,
     through its input map; the jacobian form takes τ and has no passive force).
     Shapes: as ``q``."""
-    form = _form(model, form)
+    form = _form(model, form, qdd_only=True)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
     return _fd_jit(model, form, layout, q, qd, u, _params(model, params, q.dtype))
 
@@ -225,7 +229,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
       ``(q_T, qd_T)`` shaped like ``q0``; with ``save=True`` ``(q_T, qd_T, q_traj, qd_traj)``
       with the trajectories stacked on a new leading axis of length ``steps``.
     """
-    form = _form(model, form)
+    form = _form(model, form, qdd_only=True)
     q0, qd0 = _check(model, layout, ("q0", q0), ("qd0", qd0))
     if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps!r}")
@@ -250,6 +254,6 @@ def rollout_function(model, *, steps: int, form: str = "auto", layout: str = "ba
     """The unjitted pure rollout ``(params, x0, dt) -> (x_T, None)`` behind :func:`rollout`,
     for composing under ``jax.grad``/``jit`` (``x0 = concat(q0, qd0)`` on the state axis;
     params must already be a full dict of arrays)."""
-    form = _form(model, form)
+    form = _form(model, form, qdd_only=True)
     ndim = 2
     return _rollout_fn(model, form, layout, int(steps), bool(unroll_stages), False, ndim)

@@ -71,6 +71,7 @@ def test_articulated_body_form(arm_case):
     one state, against the engine's M⁻¹ (u − b)."""
     arm, q, qd, u, M, b, qdd = arm_case
     assert _rel(fast.forward_dynamics(arm, q, qd, u, form="aba"), qdd) <= REL
+    assert _rel(fast.forward_dynamics(arm, q, qd, u), qdd) <= REL  # auto = aba for q̈ of a SerialArm
     qdd2 = fast.forward_dynamics(arm, q.T, qd.T, u.T, form="aba", layout="batch_last")
     assert qdd2.shape == (arm.n_dof, B) and _rel(qdd2.T, qdd) <= REL
     assert _rel(fast.forward_dynamics(arm, q[0], qd[0], u[0], form="aba"), qdd[0]) <= REL
