@@ -172,7 +172,7 @@ def mass_matrix(model, q, params=None, *, form: str = "auto", layout: str = "bat
 
 def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout: str = "batch_first"):
     """``q̈ = M⁻¹ (Q − b)`` (rad/s²), ``u`` the generalized force (or the system's input,
-    through its input map; the jacobian form takes τ and has no passive force).
+    through its input map; the jacobian and aba forms take τ and have no passive force).
     Shapes: as ``q``."""
     form = _form(model, form, qdd_only=True)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
