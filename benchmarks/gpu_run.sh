@@ -36,7 +36,7 @@ stage b16k 250 --systems arm6 --impls dynamo,mjx --dtypes float32,float64 --batc
   --steps 200 --pipelines forward_dynamics,rollout
 # 2. the large batch, fast variants only
 stage b131k 110 --systems arm6 --impls dynamo,mjx --dtypes float32,float64 --batches 131072 \
-  --steps 200 --pipelines rollout --variants jacobian,jacobian_batch_last
+  --steps 200 --pipelines rollout --variants aba,aba_batch_last,jacobian,jacobian_batch_last
 # 3. gradients of a rollout loss and the per-state kernels, smaller batch; closed forms
 stage extras 90 --systems arm6,phantom,carm --impls dynamo,closed_form,mjx --dtypes float32 \
   --batches 4096 --steps 50 --pipelines mass_matrix,bias,forward_dynamics,grad \

@@ -34,7 +34,6 @@ model's published values and can be traced (``jax.grad`` through :func:`rollout`
 from __future__ import annotations
 
 import functools
-from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
@@ -133,7 +132,7 @@ def _qdd(model, form, q, qd, u, p):
     return fastdyn.solve(M, engine.generalized_force(q, qd, u, p, s.force, s.input_map) - b)
 
 
-def _batched(fn, layout, ndim, form, n_out_matrix=False):
+def _batched(fn, layout, ndim, form):
     """Map a one-state function over the batch axis of the given layout."""
     if ndim == 1:
         return fn

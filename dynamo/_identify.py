@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from typing import Mapping, NamedTuple, Optional, Sequence, Tuple
 
 import jax

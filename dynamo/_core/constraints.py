@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import Any, Callable, Optional, Tuple
 
 import jax
-import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
 from dynamo._core import engine

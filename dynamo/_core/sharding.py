@@ -17,7 +17,7 @@ functions take host arrays); the results are global arrays, addressable shard by
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, Optional, Sequence, Union
+from typing import Any, Callable, Sequence, Union
 
 import jax
 import jax.numpy as jnp
