@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # GPU benchmark of dynamo against MJX on the 6-DOF reference arm (benchmarks/models/arm6.xml),
-# float32 and float64, in one run; < 8 minutes in all (each stage has its own time limit).
+# float32 and float64, in one run; < 8 minutes in all (each stage has its own time limit;
+# BUDGET_S, default 470, caps the total).
 #
 # Run from the repository root on a machine with JAX + CUDA; mujoco / mujoco-mjx from wheels:
 #   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -22,7 +23,7 @@ T0=$(date +%s)
 
 stage() {  # stage NAME LIMIT_S ARGS...
   local name=$1 limit=$2; shift 2
-  local left=$(( 470 - ($(date +%s) - T0) ))
+  local left=$(( ${BUDGET_S:-470} - ($(date +%s) - T0) ))
   (( left < 20 )) && { echo "skip $name: no time left" | tee -a "$OUT/env.txt"; return; }
   (( limit > left )) && limit=$left
   echo "== $name (limit ${limit}s, t=$(( $(date +%s) - T0 ))s)"
