@@ -16,18 +16,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)  # by the process that made it
 
-from dynamo._runtime import _add_flag, configure_xla_cpu  # noqa: E402
-
-# The suite's time is mostly XLA:CPU compile time, about a quarter of which is LLVM optimizing
-# kernels that tests run only a few times. Tests therefore compile at LLVM -O0
-# (inherited by the notebook kernels and CLI subprocesses). Measured on
-# test_identify_experiment_writes_metrics, two runs side by side on this 2-core machine:
-# 255 s -> 219 s wall, 281 -> 203 CPU-s. Results change only within floating-point
-# contraction (the tolerances are unchanged). DYNAMO_TEST_XLA_DEFAULT_OPT=1 keeps XLA's
-# defaults. Outside the tests (the CLI, `dynamo bench`, benchmarks/) XLA keeps its defaults.
-if os.environ.get("DYNAMO_TEST_XLA_DEFAULT_OPT") != "1":
-    _add_flag("--xla_backend_optimization_level=0")
-    _add_flag("--xla_llvm_disable_expensive_passes=true")
+from dynamo._runtime import configure_xla_cpu  # noqa: E402
 
 configure_xla_cpu()  # XLA:CPU deadlock workarounds (dynamo/_runtime.py), before the backend starts
 
