@@ -314,6 +314,14 @@ def drawn_state(name, seed):
 #: tolerance itself; at 1e-6 the comparison tests the derivatives, not the differences.
 FD_STEP = 1e-6
 
+#: step of the order-2 rollout checks' finite differences (thorough profile): there check_grads
+#: differences the *first derivatives* of the 2-step rollout, whose third derivatives are large
+#: at high curvature. At continuum_cc, seed=629 (curvatures up to 9.7 1/m), central differences of
+#: the pullback at 1e-6 were 5e-4 off the AD JVP, at 3e-7 4.5e-5, at 1e-7 5e-6, at 3e-8 2e-6
+#: (error ∝ step², Richardson from 1e-6 and 3e-7 equal to AD to 2e-7;
+#: docs/thorough_runs/2026-12-18_continuum_cc_seed629_fd.log): the AD derivative is right.
+FD_STEP_ROLLOUT_ORDER2 = 1e-7
+
 #: systems whose rollout loss is checked in the ci profile too (forward mode, order 1): the
 #: continuum's dynamics go through the branches of dynamo._core.series (sinc, cosc). The
 #: others' rollout checks cost 15-50 s of compiling each and run in the thorough profile.
@@ -346,14 +354,16 @@ def _derivative(f, mode):
     return jax.jit(f_vjp)
 
 
-def check_grads_jitted(f, args, order, modes, eps):
+def check_grads_jitted(f, args, order, modes, eps, eps_derivative=None):
     """``jax.test_util.check_grads(f, args, order, modes, eps=eps)``, the same checks, with
-    the derivative functions of order > 1 jitted once (:func:`_derivative`)."""
+    the derivative functions of order > 1 jitted once (:func:`_derivative`);
+    ``eps_derivative`` (default ``eps``): the step of the checks of those derivative functions."""
     check_grads(f, args, order=1, modes=modes, eps=eps)
     if order > 1:
+        step = eps if eps_derivative is None else eps_derivative
         for mode in modes:
             df = _derivative(f, mode)
-            check_grads_jitted(df, (args, args) if mode == "fwd" else args, order - 1, modes, eps)
+            check_grads_jitted(df, (args, args) if mode == "fwd" else args, order - 1, modes, step)
 
 
 def grad_check(name, q, qd):
@@ -363,7 +373,7 @@ def grad_check(name, q, qd):
     s = zero_params(name)
     check_grads_jitted(dynamics, (q, qd, s), GRAD_ORDER, DYNAMICS_MODES, FD_STEP)
     if THOROUGH:
-        check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP)
+        check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP, FD_STEP_ROLLOUT_ORDER2)
     elif name in ROLLOUT_CI:
         check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
     _GRAD_STATES[name] = _GRAD_STATES.get(name, 0) + 1
