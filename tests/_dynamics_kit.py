@@ -274,7 +274,7 @@ def grad_functions(name):
     _, damped, _ = VARIANTS[name]
     params = _relative({k: float(v) for k, v in damped.params.items()})
     n = damped.n_dof
-    dt = 10 * spec(name).dt
+    dt = rollout_dt(name)
 
     @jax.jit
     def dynamics_scaled(q, qd, s, scale_):
@@ -368,19 +368,55 @@ def check_grads_jitted(f, args, order, modes, eps, eps_derivative=None):
 
 def grad_check(name, q, qd):
     """check_grads of M and the bias at (q, qd) (order GRAD_ORDER, DYNAMICS_MODES), and of the
-    rollout loss (thorough: both modes, order 2; ci: forward, order 1, ROLLOUT_CI only)."""
+    rollout loss (thorough: both modes, order 2; ci: forward, order 1, ROLLOUT_CI only) where
+    its two RK4 steps stay bounded (:data:`ROLLOUT_GROWTH_BOUND`; the states without it are counted)."""
     dynamics, roll = grad_functions(name)
     s = zero_params(name)
     check_grads_jitted(dynamics, (q, qd, s), GRAD_ORDER, DYNAMICS_MODES, FD_STEP)
-    if THOROUGH:
-        check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP, FD_STEP_ROLLOUT_ORDER2)
-    elif name in ROLLOUT_CI:
-        check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
-    _GRAD_STATES[name] = _GRAD_STATES.get(name, 0) + 1
-    record(name, f"count: states passing check_grads (order {GRAD_ORDER})", _GRAD_STATES[name])
+    if THOROUGH or name in ROLLOUT_CI:
+        if _rollout_bounded(name, roll(q, qd, s)):
+            if THOROUGH:
+                check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP, FD_STEP_ROLLOUT_ORDER2)
+            else:
+                check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
+            _count(name, "count: states passing the rollout-loss check_grads")
+        else:
+            _count(name, f"count: states without the rollout-loss check (2-step RK4 diverged, |q̇| > {ROLLOUT_GROWTH_BOUND:g}x scale)")
+    _count(name, f"count: states passing check_grads (order {GRAD_ORDER})")
 
 
-_GRAD_STATES: dict = {}
+def rollout_dt(name):
+    """Step of the 2-step RK4 rollout loss of :func:`grad_functions`, s."""
+    return 10 * spec(name).dt
+
+
+#: the rollout loss is checked only at states where its two RK4 steps stay bounded: final |q̇|
+#: at most this many times the drawn speed scale. At many sampled continuum/continuum_cc states
+#: (mass matrices with eig ratios 1e-6..1e-8) the steps of 1e-3 s diverge (400 drawn
+#: continuum_cc states: 55 % grow past 100x, q̇ up to 1e20 and NaN). There the loss is a
+#: blown-up integrator whose higher derivatives are of the same size, and central differences
+#: at a fixed step are no oracle: at seed=124, q̇ reached 2e20, and FD along check_jvp's
+#: tangent was 1.6 (relative) off the AD JVP at step 1e-6, 7e-3 at 1e-8 and 7e-4 at 3e-9,
+#: converging to it as step² (docs/thorough_runs/2026-12-18_continuum_cc_seed124_fd.log).
+#: phantom, carm and flexpar never come near the bound (2-step error vs 100x finer steps <= 1e-7).
+ROLLOUT_GROWTH_BOUND = 100.0
+
+
+def _rollout_bounded(name, out):
+    n = VARIANTS[name][1].n_dof
+    out = np.asarray(out)
+    growth = np.abs(out[n:]) / rollout_dt(name) / np.asarray(scale(spec(name).qd, n))
+    return bool(np.all(np.isfinite(out)) and growth.max() <= ROLLOUT_GROWTH_BOUND)
+
+
+def _count(name, key):
+    _COUNTS[name, key] = _COUNTS.get((name, key), 0) + 1
+    record(name, key, _COUNTS[name, key])
+
+
+_COUNTS: dict = {}
+
+
 
 
 def _energy_rollout(name):
