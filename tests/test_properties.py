@@ -16,7 +16,9 @@ singularities) and hypothesis-drawn velocities, accelerations and inputs:
 * passive energy conservation under RK4: drift |E − E0| ≤ 1e-9 of the peak kinetic
   energy over 10⁴ steps at dt = 1e-4 s (``SPECS``; one jitted rollout of 2 states per system);
 * gradients by ``jax.test_util.check_grads`` (forward and reverse) of M, the bias and a
-  2-step rollout loss with respect to q, q̇ and the parameters (relative perturbations).
+  2-step rollout loss with respect to q, q̇ and the parameters (relative perturbations); the
+  rollout loss at states where its two RK4 steps stay bounded (``ROLLOUT_GROWTH_BOUND`` in
+  tests/_dynamics_kit.py: at a diverged integration central differences are no oracle).
 
 flexpar is a closed chain: its ``System`` is the open tree (Lagrangian of the disconnected
 chain) and every invariant above is checked on that tree. For the constrained dynamics
