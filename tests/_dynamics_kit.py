@@ -379,7 +379,7 @@ def grad_check(name, q, qd):
                 check_grads_jitted(roll, (q, qd, s), 2, ("fwd", "rev"), FD_STEP, FD_STEP_ROLLOUT_ORDER2)
             else:
                 check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
-            _count(name, "count: states passing the rollout-loss check_grads")
+            _count(name, ROLLOUT_CHECKED)
         else:
             _count(name, f"count: states without the rollout-loss check (2-step RK4 diverged, |q̇| > {ROLLOUT_GROWTH_BOUND:g}x scale)")
     _count(name, f"count: states passing check_grads (order {GRAD_ORDER})")
@@ -447,8 +447,14 @@ _JOBS: dict = {}
 _START = threading.Lock()
 
 
+ROLLOUT_CHECKED = "count: states passing the rollout-loss check_grads"
+
+
 def _first_grad_check(name):
     grad_check(name, *drawn_state(name, 0))  # also compiles the derivative programs
+    # the bounded-rollout rule must never leave the rollout loss unchecked altogether
+    if (THOROUGH or name in ROLLOUT_CI) and not _COUNTS.get((name, ROLLOUT_CHECKED)):
+        raise AssertionError(f"{name}: the rollout loss diverged at the first state; no state checks it")
 
 
 _KINDS = {"invariants": _compile_invariants, "energy": _energy_rollout, "grads": _first_grad_check}
