@@ -11,6 +11,9 @@ Implementations (``impl``) and their ``variant``:
   dynamo       ``engine`` (straightforward autodiff), ``linearized``, ``jacobian`` (vmapped),
                ``jacobian_batch_last`` (structure of arrays), ``aba`` and ``aba_batch_last``
                (articulated-body algorithm; q̈ and rollouts only) — see :mod:`dynamo.fast`;
+               ``aba_sharded`` and ``aba_batch_last_sharded``: rollouts with the batch split
+               over every device (``devices="all"``; ``dynamo bench`` makes one CPU device
+               per core), measured where there are several;
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
   mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only);
@@ -48,7 +51,8 @@ DTYPES = ("float32", "float64")
 METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per_s",
            "forward_dynamics_states_per_s", "rollout_steps_per_s", "grad_rollout_s",
            "grad_rollout_peak_bytes")
-VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last")
+VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last", "aba_sharded",
+            "aba_batch_last_sharded")
 PIPELINES = ("mass_matrix", "bias", "coriolis", "forward_dynamics", "rollout", "grad")
 REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value",
                  "versions", "date")
@@ -245,8 +249,26 @@ def _dynamo_variants(name, model):
     if isinstance(model, SerialArm):
         return [("engine", "engine", "batch_first"), ("jacobian", "jacobian", "batch_first"),
                 ("jacobian_batch_last", "jacobian", "batch_last"), ("aba", "aba", "batch_first"),
-                ("aba_batch_last", "aba", "batch_last")]
+                ("aba_batch_last", "aba", "batch_last"), ("aba_sharded", "aba", "batch_first"),
+                ("aba_batch_last_sharded", "aba", "batch_last")]
     return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first")]
+
+
+def _sharded_rollout(model, form, layout, steps, p, x0, dt):
+    """``(fn, x0_on_devices)``: the rollout of a batch-first ``x0 (B, 2n)`` with the batch
+    split over every device (:func:`dynamo.fast.rollout` with ``devices="all"``, without
+    its host-side checks; the ``batch_last`` layout transposes on each device)."""
+    import jax
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    from dynamo import _fast
+    from dynamo._core.sharding import AXIS, batch_mesh
+
+    mesh = batch_mesh("all")
+    fn = _fast._sharded_rollout_fn(model, form, layout, steps, False, False)
+    spec = PartitionSpec(AXIS)
+    mapped = jax.shard_map(lambda x: fn(p, x, dt)[0], mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+    return mapped, jax.device_put(x0, NamedSharding(mesh, spec))
 
 
 def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick):
@@ -259,10 +281,28 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
     model, system, _ = _model(name)
     p = _fast._params(model, None, dtype)
     L = system.lagrangian
+    n_devices = len(jax.devices())
     for variant, form, layout in _dynamo_variants(name, model):
         if rec.variants and variant not in rec.variants:
             continue
+        sharded = variant.endswith("_sharded")
+        if sharded and n_devices == 1:
+            if rec.variants:
+                rec.log(f"note: {variant} skipped (one device: on a CPU, jax_num_cpu_devices sets one per core)")
+            continue
         for B in batches:
+            if sharded:  # the rollout only, with the batch split over every device
+                if "rollout" not in pipes or B % n_devices:
+                    continue
+                q, qd = _states(system, B, dtype)
+                x0 = jnp.concatenate([q, qd], axis=1)
+                fn, xs = _sharded_rollout(model, form, layout, steps, p, x0, jnp.asarray(dt, dtype))
+                compiled, tc = _compile(fn, xs)
+                t = _best(lambda: _block(compiled(xs)), min_time)
+                extra = dict(form=form, layout=layout, devices=n_devices)
+                rec.add(name, "dynamo", variant, dtype, B, "rollout_steps_per_s", B * steps / t, **extra)
+                rec.add(name, "dynamo", variant, dtype, B, "rollout_compile_s", tc, **extra)
+                continue
             q, qd = _states(system, B, dtype)
             if layout == "batch_last":
                 q, qd = q.T, qd.T
@@ -288,7 +328,7 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 rec.add(name, "dynamo", variant, dtype, B, metric, count / t, form=form, layout=layout)
                 rec.add(name, "dynamo", variant, dtype, B, f"{pname}_compile_s", tc, form=form, layout=layout)
         # gradient of a rollout loss with respect to every parameter
-        if "grad" not in pipes or (quick and variant != "jacobian"):
+        if "grad" not in pipes or sharded or (quick and variant != "jacobian"):
             continue
         q, qd = _states(system, grad_batch, dtype, seed=1)
         if layout == "batch_last":

@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine, fastdyn
+from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._simulate import explicit_rk_step
 from dynamo.errors import InputError
 from dynamo.systems import System
@@ -213,8 +214,26 @@ def _rollout_jit(model, form, layout, steps, unroll_stages, save, p, x0, dt):
     return _rollout_fn(model, form, layout, steps, unroll_stages, save, x0.ndim)(p, x0, dt)
 
 
+@functools.lru_cache(maxsize=64)
+def _sharded_rollout_fn(model, form, layout, steps, unroll_stages, save):
+    """The rollout as a function of a batch-first ``x0 (B, 2n)`` whose outputs all lead with
+    the batch axis (what :func:`~dynamo._core.sharding.shard_batched` splits and gathers);
+    one object per configuration, so that its compilation is reused."""
+    run = _rollout_fn(model, form, layout, steps, unroll_stages, save, 2)
+
+    def fn(p, x0, dt):
+        if layout == "batch_last":
+            xT, xs = run(p, x0.T, dt)
+            return xT.T, (None if xs is None else jnp.transpose(xs, (2, 0, 1)))
+        xT, xs = run(p, x0, dt)
+        return xT, (None if xs is None else jnp.swapaxes(xs, 0, 1))
+
+    return fn
+
+
 def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "auto",
-            layout: str = "batch_first", unroll_stages: bool = False, save: bool = False):
+            layout: str = "batch_first", unroll_stages: bool = False, save: bool = False,
+            devices: Devices = None):
     """Passive (``u = 0``) classical RK4 rollout of ``steps`` steps of ``dt`` s, one ``lax.scan``.
 
     Args:
@@ -223,6 +242,13 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
       params: parameter dict (traceable: ``jax.grad`` of a loss on the result works).
       unroll_stages: write the four RK4 stages out instead of scanning over them.
       save: also return every state.
+      devices: split the batch over devices (``"all"``, a list of devices or a ``Mesh``
+        with a ``"batch"`` axis, see :func:`dynamo.sharding.batch_mesh`); ``None``: the
+        default device. Each device runs the same program on its slice, without
+        communication; any batch size works (padded, then cut). On a CPU, XLA makes one
+        device per process unless ``XLA_FLAGS=--xla_force_host_platform_device_count=K``
+        is set before JAX starts; with one device per core this is how a rollout uses
+        every core (``dynamo bench``'s ``*_sharded`` variants).
 
     Returns:
       ``(q_T, qd_T)`` shaped like ``q0``; with ``save=True`` ``(q_T, qd_T, q_traj, qd_traj)``
@@ -234,12 +260,25 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
         raise InputError(f"steps must be a positive integer, got {steps!r}")
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt must be a positive finite time step in s, got {dt!r}")
+    if devices is not None:
+        batch_mesh(devices)  # validate before any work
+        if q0.ndim != 2:
+            want = "(n, B)" if layout == "batch_last" else "(B, n)"
+            raise InputError(f"devices= shards a batch: give q0, qd0 of shape {want}, got {q0.shape}")
     n = _system(model).n_dof
     axis = 0 if (layout == "batch_last" or q0.ndim == 1) else 1
     x0 = jnp.concatenate([q0, qd0], axis=axis)
     p = _params(model, params, q0.dtype)
-    xT, xs = _rollout_jit(model, form, layout, int(steps), bool(unroll_stages), bool(save), p, x0,
-                          jnp.asarray(dt, q0.dtype))
+    dt_arr = jnp.asarray(dt, q0.dtype)
+    if devices is None:
+        xT, xs = _rollout_jit(model, form, layout, int(steps), bool(unroll_stages), bool(save), p, x0, dt_arr)
+    else:
+        fn = _sharded_rollout_fn(model, form, layout, int(steps), bool(unroll_stages), bool(save))
+        xT, xs = shard_batched(fn, (p, x0.T if layout == "batch_last" else x0, dt_arr), (False, True, False), devices)
+        if layout == "batch_last":
+            xT, xs = xT.T, (None if xs is None else jnp.transpose(xs, (1, 2, 0)))
+        elif xs is not None:
+            xs = jnp.swapaxes(xs, 0, 1)
     split = lambda x, ax: (jax.lax.slice_in_dim(x, 0, n, axis=ax), jax.lax.slice_in_dim(x, n, 2 * n, axis=ax))  # noqa: E731
     qT, qdT = split(xT, axis)
     if not save:

@@ -39,7 +39,7 @@ import sys
 FLAG = "--xla_cpu_multi_thread_eigen=false"
 YNN_FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 
-__all__ = ["configure_xla_cpu", "FLAG", "YNN_FLAG"]
+__all__ = ["configure_xla_cpu", "one_cpu_device_per_core", "FLAG", "YNN_FLAG"]
 
 
 def _add_flag(flag: str) -> None:
@@ -69,3 +69,23 @@ def configure_xla_cpu(threading: bool = True) -> None:
             "jax_cpu_enable_async_dispatch", os.environ["JAX_CPU_ENABLE_ASYNC_DISPATCH"].lower() in ("1", "true")
         )
     _add_flag(FLAG)
+
+
+def one_cpu_device_per_core() -> bool:
+    """Make JAX's CPU backend one device per core (``jax_num_cpu_devices``), so that
+    ``devices="all"`` splits a batch over every core (``dynamo bench``'s ``*_sharded``
+    variants); XLA:CPU otherwise runs most of a small-kernel rollout on one thread.
+
+    Leaves a user's own setting (``JAX_NUM_CPU_DEVICES`` or
+    ``--xla_force_host_platform_device_count``) alone, and does nothing once JAX's backend has
+    started (the option is read then). Returns whether it set the option.
+    """
+    if os.environ.get("JAX_NUM_CPU_DEVICES") or "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return False
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
+    except RuntimeError:  # the backend has started: the device count is fixed
+        return False
+    return True

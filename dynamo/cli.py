@@ -68,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--pipelines", default=None, help="comma-separated subset of mass_matrix,bias,coriolis,"
                                                       "forward_dynamics,rollout,grad (default: all)")
     b.add_argument("--variants", default=None, help="dynamo variants to run: engine, linearized, jacobian, "
-                                                     "jacobian_batch_last, aba, aba_batch_last "
+                                                     "jacobian_batch_last, aba, aba_batch_last, "
+                                                     "aba_sharded, aba_batch_last_sharded "
                                                      "(default: all that apply)")
     b.add_argument("--jsonl", default=None, metavar="FILE", help="also append each record to FILE as measured")
     b.add_argument("--batches", default=None, help="comma-separated batch sizes (default: 1,16,256,1024)")
@@ -127,12 +128,14 @@ def _export_mjcf(args) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from dynamo._runtime import configure_xla_cpu
+    from dynamo._runtime import configure_xla_cpu, one_cpu_device_per_core
 
     parser = _parser()
     args = parser.parse_args(argv)
     # before any computation (dynamo/_runtime.py); benchmarks measure XLA's default threading
     configure_xla_cpu(threading=args.command != "bench")
+    if args.command == "bench":
+        one_cpu_device_per_core()  # for the sharded variants; single-device runs use device 0
     if args.command is None:
         parser.print_help()
         return 2

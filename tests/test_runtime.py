@@ -47,3 +47,28 @@ def test_two_concurrent_batched_solves_finish():
                        capture_output=True)
     except subprocess.TimeoutExpired:
         pytest.fail("the batched-solve program did not finish in 240 s: XLA:CPU deadlock (dynamo/_runtime.py)")
+
+
+CPU_DEVICES = ("from dynamo._runtime import one_cpu_device_per_core; set_it = one_cpu_device_per_core(); "
+               "import jax; print(set_it, len(jax.devices()))")
+
+
+@pytest.mark.parametrize("user_setting, expected", [
+    ({}, f"True {os.cpu_count()}"),                  # what `dynamo bench` does: one CPU device per core
+    ({"JAX_NUM_CPU_DEVICES": "3"}, "False 3"),       # a user's own setting wins
+])
+def test_one_cpu_device_per_core(user_setting, expected):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
+    env.update(user_setting, JAX_PLATFORMS="cpu")
+    run = subprocess.run([sys.executable, "-c", CPU_DEVICES], env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split("\n")[-2] == expected
+
+
+def test_one_cpu_device_per_core_is_a_no_op_once_jax_has_started():
+    import jax
+
+    from dynamo._runtime import one_cpu_device_per_core
+
+    n = len(jax.devices())
+    assert one_cpu_device_per_core() is False and len(jax.devices()) == n

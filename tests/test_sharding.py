@@ -71,6 +71,21 @@ SCRIPT = textwrap.dedent("""
     Y4 = identify.stacked_regressor(ph, qp, qdp, qddp, devices="all")
     Yj = jax.jit(lambda a, b, c: identify.stacked_regressor(ph, a, b, c))(qp, qdp, qddp)
     out["regressor_ulps"] = float(np.max(np.abs(np.asarray(Yj) - np.asarray(Y4)) / np.spacing(np.abs(np.asarray(Yj)).max())))
+    # dynamo.fast.rollout(devices="all") of a rigid chain (aba form), both layouts, with the
+    # saved trajectory: 10 states over 4 devices (padded)
+    from dynamo import fast
+    from dynamo.systems import serial_arm
+    arm = serial_arm.generate(2, seed=0)
+    qa, qda = q0, qd0
+    worst = 0.0
+    for layout in ("batch_first", "batch_last"):
+        a, b = (qa, qda) if layout == "batch_first" else (qa.T, qda.T)
+        ref = fast.rollout(arm, a, b, dt=1e-3, steps=20, layout=layout, save=True)
+        got = fast.rollout(arm, a, b, dt=1e-3, steps=20, layout=layout, save=True, devices="all")
+        assert all(x.shape == y.shape for x, y in zip(ref, got)), [(x.shape, y.shape) for x, y in zip(ref, got)]
+        worst = max(worst, max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)) / np.spacing(np.abs(np.asarray(x)).max())))
+                               for x, y in zip(ref, got)))
+    out["fast_rollout_ulps"] = worst
     print("RESULT", json.dumps(out))
 """)
 
@@ -101,6 +116,12 @@ def test_sharded_regressor_equals_unsharded_to_the_last_bit(four_devices):
     assert four_devices["regressor_ulps"] <= 1.0
 
 
+def test_sharded_fast_rollout_equals_unsharded(four_devices):
+    # dynamo.fast.rollout(devices="all"): final states and trajectories within one ulp of the
+    # largest entry (XLA vectorises the per-device shape B/4 differently from B)
+    assert four_devices["fast_rollout_ulps"] <= 1.0
+
+
 def test_result_stays_sharded_when_batch_divides(four_devices):
     assert four_devices["stays_sharded"] is True
 
@@ -121,3 +142,19 @@ def test_one_device_and_bad_devices():
         sharding.batch_mesh([])
     with pytest.raises(InputError, match="disagree on the batch size"):
         sharding.shard_batched(lambda a, b: a + b, (jnp.ones(3), jnp.ones(4)), (True, True))
+
+
+def test_fast_rollout_devices_one_device_and_bad_input():
+    from dynamo import fast
+    from dynamo.systems import serial_arm
+
+    arm = serial_arm.generate(2, seed=0)
+    q0 = jnp.full((3, 2), 0.3)
+    a = fast.rollout(arm, q0, -q0, dt=1e-3, steps=5)
+    b = fast.rollout(arm, q0, -q0, dt=1e-3, steps=5, devices="all")
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    with pytest.raises(InputError, match="devices= shards a batch: give q0, qd0 of shape"):
+        fast.rollout(arm, q0[0], q0[0], dt=1e-3, steps=5, devices="all")
+    with pytest.raises(InputError, match="devices must be"):
+        fast.rollout(arm, q0, q0, dt=1e-3, steps=5, devices="cores")
