@@ -11,8 +11,8 @@ Implementations (``impl``) and their ``variant``:
   dynamo       ``engine`` (straightforward autodiff), ``linearized``, ``jacobian`` (vmapped),
                ``jacobian_batch_last`` (structure of arrays), ``aba`` and ``aba_batch_last``
                (articulated-body algorithm; q̈ and rollouts only) — see :mod:`dynamo.fast`;
-               ``aba_sharded`` and ``aba_batch_last_sharded``: rollouts with the batch split
-               over every device (``devices="all"``; ``dynamo bench`` makes one CPU device
+               ``aba_sharded`` and ``aba_batch_last_sharded``: q̈ and rollouts with the batch
+               split over every device (``devices="all"``; ``dynamo bench`` makes one CPU device
                per core), measured where there are several;
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
@@ -254,21 +254,17 @@ def _dynamo_variants(name, model):
     return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first")]
 
 
-def _sharded_rollout(model, form, layout, steps, p, x0, dt):
-    """``(fn, x0_on_devices)``: the rollout of a batch-first ``x0 (B, 2n)`` with the batch
-    split over every device (:func:`dynamo.fast.rollout` with ``devices="all"``, without
-    its host-side checks; the ``batch_last`` layout transposes on each device)."""
+def _on_devices(fn, *args):
+    """``(shard_map(fn) over every device, args placed on the devices)`` for batch-first args."""
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
-    from dynamo import _fast
     from dynamo._core.sharding import AXIS, batch_mesh
 
     mesh = batch_mesh("all")
-    fn = _fast._sharded_rollout_fn(model, form, layout, steps, False, False)
     spec = PartitionSpec(AXIS)
-    mapped = jax.shard_map(lambda x: fn(p, x, dt)[0], mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-    return mapped, jax.device_put(x0, NamedSharding(mesh, spec))
+    mapped = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+    return mapped, tuple(jax.device_put(a, NamedSharding(mesh, spec)) for a in args)
 
 
 def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick):
@@ -291,17 +287,27 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 rec.log(f"note: {variant} skipped (one device: on a CPU, jax_num_cpu_devices sets one per core)")
             continue
         for B in batches:
-            if sharded:  # the rollout only, with the batch split over every device
-                if "rollout" not in pipes or B % n_devices:
+            if sharded:  # q̈ and rollouts with the batch split over every device (dynamo.fast's devices=)
+                if B % n_devices:
                     continue
                 q, qd = _states(system, B, dtype)
-                x0 = jnp.concatenate([q, qd], axis=1)
-                fn, xs = _sharded_rollout(model, form, layout, steps, p, x0, jnp.asarray(dt, dtype))
-                compiled, tc = _compile(fn, xs)
-                t = _best(lambda: _block(compiled(xs)), min_time)
-                extra = dict(form=form, layout=layout, devices=n_devices)
-                rec.add(name, "dynamo", variant, dtype, B, "rollout_steps_per_s", B * steps / t, **extra)
-                rec.add(name, "dynamo", variant, dtype, B, "rollout_compile_s", tc, **extra)
+                fd = _fast._sharded_fd_fn(model, form, layout)
+                roll = _fast._sharded_rollout_fn(model, form, layout, steps, False, False)
+                dt_arr = jnp.asarray(dt, dtype)
+                sharded_pipes = {
+                    "forward_dynamics": (_on_devices(lambda a, b, c: fd(p, a, b, c), q, qd, jnp.zeros_like(q)), B),
+                    "rollout": (_on_devices(lambda x: roll(p, x, dt_arr)[0], jnp.concatenate([q, qd], axis=1)),
+                                B * steps),
+                }
+                for pname, ((fn, args), count) in sharded_pipes.items():
+                    if pname not in pipes:
+                        continue
+                    compiled, tc = _compile(fn, *args)
+                    t = _best(lambda: _block(compiled(*args)), min_time)
+                    metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
+                    extra = dict(form=form, layout=layout, devices=n_devices)
+                    rec.add(name, "dynamo", variant, dtype, B, metric, count / t, **extra)
+                    rec.add(name, "dynamo", variant, dtype, B, f"{pname}_compile_s", tc, **extra)
                 continue
             q, qd = _states(system, B, dtype)
             if layout == "batch_last":

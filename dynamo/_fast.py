@@ -29,6 +29,8 @@ the rest of dynamo) or ``"batch_last"`` (``q (n, B)``: structure of arrays; the
 products — the layout that pays off on GPUs). Unbatched ``q (n,)`` works with either.
 Functions are jitted once per (model, form, layout, shapes); params default to the
 model's published values and can be traced (``jax.grad`` through :func:`rollout` works).
+:func:`forward_dynamics` and :func:`rollout` take ``devices=`` to split a batch over devices
+(see :mod:`dynamo.sharding`; on a CPU, one device per core uses every core).
 """
 
 from __future__ import annotations
@@ -170,13 +172,41 @@ def mass_matrix(model, q, params=None, *, form: str = "auto", layout: str = "bat
     return dynamics(model, q, jnp.zeros_like(jnp.asarray(q, float)), params, form=form, layout=layout)[0]
 
 
-def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout: str = "batch_first"):
+@functools.lru_cache(maxsize=64)
+def _sharded_fd_fn(model, form, layout):
+    """q̈ of batch-first ``(B, n)`` stacks (what ``shard_batched`` splits), one object per
+    configuration so that its compilation is reused."""
+    def fn(p, q, qd, u):
+        if layout == "batch_last":
+            return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form)(q.T, qd.T, u.T).T
+        return jax.vmap(lambda a, b, c: _qdd(model, form, a, b, c, p))(q, qd, u)
+
+    return fn
+
+
+def _check_devices(devices, ndim, layout):
+    if devices is None:
+        return
+    batch_mesh(devices)  # validate before any work
+    if ndim != 2:
+        want = "(n, B)" if layout == "batch_last" else "(B, n)"
+        raise InputError(f"devices= shards a batch: give states of shape {want}, got a single state")
+
+
+def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout: str = "batch_first",
+                     devices: Devices = None):
     """``q̈ = M⁻¹ (Q − b)`` (rad/s²), ``u`` the generalized force (or the system's input,
     through its input map; the jacobian and aba forms take τ and have no passive force).
-    Shapes: as ``q``."""
+    Shapes: as ``q``. ``devices``: split the batch over devices, as in :func:`rollout`."""
     form = _form(model, form, qdd_only=True)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
-    return _fd_jit(model, form, layout, q, qd, u, _params(model, params, q.dtype))
+    _check_devices(devices, q.ndim, layout)
+    p = _params(model, params, q.dtype)
+    if devices is None:
+        return _fd_jit(model, form, layout, q, qd, u, p)
+    args = (q, qd, u) if layout == "batch_first" else (q.T, qd.T, u.T)
+    out = shard_batched(_sharded_fd_fn(model, form, layout), (p,) + args, (False, True, True, True), devices)
+    return out.T if layout == "batch_last" else out
 
 
 # ---------------------------------------------------------------------------
@@ -260,11 +290,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
         raise InputError(f"steps must be a positive integer, got {steps!r}")
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt must be a positive finite time step in s, got {dt!r}")
-    if devices is not None:
-        batch_mesh(devices)  # validate before any work
-        if q0.ndim != 2:
-            want = "(n, B)" if layout == "batch_last" else "(B, n)"
-            raise InputError(f"devices= shards a batch: give q0, qd0 of shape {want}, got {q0.shape}")
+    _check_devices(devices, q0.ndim, layout)
     n = _system(model).n_dof
     axis = 0 if (layout == "batch_last" or q0.ndim == 1) else 1
     x0 = jnp.concatenate([q0, qd0], axis=axis)

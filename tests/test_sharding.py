@@ -85,7 +85,12 @@ SCRIPT = textwrap.dedent("""
         assert all(x.shape == y.shape for x, y in zip(ref, got)), [(x.shape, y.shape) for x, y in zip(ref, got)]
         worst = max(worst, max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)) / np.spacing(np.abs(np.asarray(x)).max())))
                                for x, y in zip(ref, got)))
-    out["fast_rollout_ulps"] = worst
+        u = 0.1 * b
+        ref = fast.forward_dynamics(arm, a, b, u, layout=layout)
+        got = fast.forward_dynamics(arm, a, b, u, layout=layout, devices="all")
+        assert ref.shape == got.shape, (ref.shape, got.shape)
+        worst = max(worst, float(np.max(np.abs(np.asarray(ref) - np.asarray(got)) / np.spacing(np.abs(np.asarray(ref)).max()))))
+    out["fast_ulps"] = worst
     print("RESULT", json.dumps(out))
 """)
 
@@ -116,10 +121,11 @@ def test_sharded_regressor_equals_unsharded_to_the_last_bit(four_devices):
     assert four_devices["regressor_ulps"] <= 1.0
 
 
-def test_sharded_fast_rollout_equals_unsharded(four_devices):
-    # dynamo.fast.rollout(devices="all"): final states and trajectories within one ulp of the
-    # largest entry (XLA vectorises the per-device shape B/4 differently from B)
-    assert four_devices["fast_rollout_ulps"] <= 1.0
+def test_sharded_fast_paths_equal_unsharded(four_devices):
+    # dynamo.fast.rollout and forward_dynamics(devices="all"): final states, trajectories and
+    # q̈ within one ulp of the largest entry (XLA vectorises the per-device shape B/4
+    # differently from B)
+    assert four_devices["fast_ulps"] <= 1.0
 
 
 def test_result_stays_sharded_when_batch_divides(four_devices):
@@ -154,7 +160,11 @@ def test_fast_rollout_devices_one_device_and_bad_input():
     b = fast.rollout(arm, q0, -q0, dt=1e-3, steps=5, devices="all")
     for x, y in zip(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    with pytest.raises(InputError, match="devices= shards a batch: give q0, qd0 of shape"):
+    np.testing.assert_array_equal(np.asarray(fast.forward_dynamics(arm, q0, -q0, q0)),
+                                  np.asarray(fast.forward_dynamics(arm, q0, -q0, q0, devices="all")))
+    with pytest.raises(InputError, match="devices= shards a batch"):
+        fast.forward_dynamics(arm, q0[0], q0[0], q0[0], devices="all")
+    with pytest.raises(InputError, match="devices= shards a batch: give states of shape"):
         fast.rollout(arm, q0[0], q0[0], dt=1e-3, steps=5, devices="all")
     with pytest.raises(InputError, match="devices must be"):
         fast.rollout(arm, q0, q0, dt=1e-3, steps=5, devices="cores")
