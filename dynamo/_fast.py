@@ -275,10 +275,11 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
       devices: split the batch over devices (``"all"``, a list of devices or a ``Mesh``
         with a ``"batch"`` axis, see :func:`dynamo.sharding.batch_mesh`); ``None``: the
         default device. Each device runs the same program on its slice, without
-        communication; any batch size works (padded, then cut). On a CPU, XLA makes one
-        device per process unless ``XLA_FLAGS=--xla_force_host_platform_device_count=K``
-        is set before JAX starts; with one device per core this is how a rollout uses
-        every core (``dynamo bench``'s ``*_sharded`` variants).
+        communication; any batch size works (padded, then cut). On a CPU, JAX makes one
+        device unless ``jax.config.update("jax_num_cpu_devices", K)`` runs before its
+        first computation (or ``XLA_FLAGS=--xla_force_host_platform_device_count=K`` is
+        set); with one device per core this is how a rollout uses every core (``dynamo
+        bench``'s ``*_sharded`` variants).
 
     Returns:
       ``(q_T, qd_T)`` shaped like ``q0``; with ``save=True`` ``(q_T, qd_T, q_traj, qd_traj)``
