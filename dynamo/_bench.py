@@ -255,16 +255,16 @@ def _dynamo_variants(name, model):
 
 
 def _on_devices(fn, *args):
-    """``(shard_map(fn) over every device, args placed on the devices)`` for batch-first args."""
+    """``(fn with its batch-first args split over every device, the args placed there)``:
+    the program of :func:`dynamo.sharding.shard_batched`, without its host-side padding."""
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
-    from dynamo._core.sharding import AXIS, batch_mesh
+    from dynamo._core.sharding import AXIS, _sharded, batch_mesh
 
     mesh = batch_mesh("all")
-    spec = PartitionSpec(AXIS)
-    mapped = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-    return mapped, tuple(jax.device_put(a, NamedSharding(mesh, spec)) for a in args)
+    placed = tuple(jax.device_put(a, NamedSharding(mesh, PartitionSpec(AXIS))) for a in args)
+    return _sharded(fn, mesh, (True,) * len(args)), placed
 
 
 def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick):

@@ -81,3 +81,25 @@ def test_bad_input_is_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not os.path.exists(out)
+
+
+def test_sharded_variants_on_two_cpu_devices(tmp_path):
+    """`dynamo bench` itself makes one CPU device per core; here two are forced (this machine
+    may have one core) in a fresh process, where the *_sharded variants must be measured."""
+    import subprocess
+    import sys
+
+    out = str(tmp_path / "sharded")
+    env = dict(os.environ, JAX_NUM_CPU_DEVICES="2", JAX_PLATFORMS="cpu")
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)  # 2-device programs: kept out of the run's shared cache
+    run = subprocess.run([sys.executable, "-m", "dynamo.cli", "bench", "--quick", "--systems", "arm2",
+                          "--impls", "dynamo", "--variants", "aba,aba_sharded,aba_batch_last_sharded",
+                          "--batches", "4", "--out", out], env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    with open(os.path.join(out, "bench.json")) as f:
+        records = json.load(f)
+    got = {(r["variant"], r["metric"]) for r in records}
+    for variant in ("aba_sharded", "aba_batch_last_sharded"):
+        for metric in ("forward_dynamics_states_per_s", "rollout_steps_per_s", "rollout_compile_s"):
+            assert (variant, metric) in got, (variant, metric)
+    assert all(r["devices"] == 2 for r in records if r["variant"].endswith("_sharded"))
