@@ -13,7 +13,9 @@ Implementations (``impl``) and their ``variant``:
                (articulated-body algorithm; q̈ and rollouts only) — see :mod:`dynamo.fast`;
                ``aba_sharded`` and ``aba_batch_last_sharded``: q̈ and rollouts with the batch
                split over every device (``devices="all"``; ``dynamo bench`` makes one CPU device
-               per core), measured where there are several;
+               per core), measured where there are several; ``trigonometric`` and
+               ``trigonometric_batch_last`` (Lagrangian systems: M and V interpolated exactly
+               as trigonometric polynomials, see :mod:`dynamo._core.trigpoly`);
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
   mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only);
@@ -23,7 +25,9 @@ Metrics (``value`` units in the name): ``mass_matrix_states_per_s``, ``bias_stat
 ``coriolis_states_per_s``, ``forward_dynamics_states_per_s``, ``rollout_steps_per_s``
 (batch × steps / s), ``<pipeline>_compile_s`` (``jit(...).lower(...).compile()``),
 ``grad_rollout_s`` and ``grad_rollout_compile_s`` (∂/∂params of a rollout loss) and
-``grad_rollout_peak_bytes`` (XLA's temp + argument + output bytes of the compiled gradient).
+``grad_rollout_peak_bytes`` (XLA's temp + argument + output bytes of the compiled gradient),
+``trigonometric_plan_s`` and ``trigonometric_coefficients_s`` (the trigonometric form's
+one-time setup per system and per parameter set, untimed elsewhere; recorded at batch 1).
 Every timed value is the best of repeated runs after one warm-up.
 """
 
@@ -52,7 +56,7 @@ METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per
            "forward_dynamics_states_per_s", "rollout_steps_per_s", "grad_rollout_s",
            "grad_rollout_peak_bytes")
 VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last", "aba_sharded",
-            "aba_batch_last_sharded")
+            "aba_batch_last_sharded", "trigonometric", "trigonometric_batch_last")
 PIPELINES = ("mass_matrix", "bias", "coriolis", "forward_dynamics", "rollout", "grad")
 REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value",
                  "versions", "date")
@@ -209,6 +213,7 @@ def _closed_form(name):
 class _Recorder:
     def __init__(self, base, log):
         self.base, self.records, self.log = base, [], log
+        self.setup = set()  # one-time setups already recorded
 
     jsonl: Optional[str] = None
 
@@ -251,7 +256,9 @@ def _dynamo_variants(name, model):
                 ("jacobian_batch_last", "jacobian", "batch_last"), ("aba", "aba", "batch_first"),
                 ("aba_batch_last", "aba", "batch_last"), ("aba_sharded", "aba", "batch_first"),
                 ("aba_batch_last_sharded", "aba", "batch_last")]
-    return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first")]
+    return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first"),
+            ("trigonometric", "trigonometric", "batch_first"),
+            ("trigonometric_batch_last", "trigonometric", "batch_last")]
 
 
 def _on_devices(fn, *args):
@@ -278,9 +285,27 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
     p = _fast._params(model, None, dtype)
     L = system.lagrangian
     n_devices = len(jax.devices())
+    p_published = p
     for variant, form, layout in _dynamo_variants(name, model):
         if rec.variants and variant not in rec.variants:
             continue
+        p = p_published
+        if form == "trigonometric":
+            # one-time setup, outside the timed pipelines: the plan (the structure of M and V,
+            # found and checked once per system) and the coefficients at these parameters
+            t0 = time.perf_counter()
+            plan = _fast.trig_plan(model)
+            t1 = time.perf_counter()
+            p = _fast._prepare(model, form, p_published)
+            _block(p[_fast._TRIG_KEY])
+            t2 = time.perf_counter()
+            if name not in rec.setup:  # the first use of the plan in this process built it
+                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_plan_s", t1 - t0, form=form,
+                        terms=plan.n_terms, one_time=True)
+            if (name, dtype) not in rec.setup:
+                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_coefficients_s", t2 - t1, form=form,
+                        one_time=True)
+            rec.setup.update({name, (name, dtype)})
         sharded = variant.endswith("_sharded")
         if sharded and n_devices == 1:
             if rec.variants:
@@ -342,9 +367,9 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         x0 = jnp.concatenate([q, qd], axis=0 if layout == "batch_last" else 1)
         roll = _fast._rollout_fn(model, form, layout, grad_steps, False, False, 2)
         loss = lambda pp: jnp.sum(roll(pp, x0, jnp.asarray(dt, dtype))[0] ** 2)  # noqa: E731
-        g = jax.grad(loss)
-        compiled, tc = _compile(g, p)
-        t = _best(lambda: _block(compiled(p)), min_time, min_reps=1)
+        g = jax.grad(loss)  # of the published parameters (the trigonometric form's coefficients in the graph)
+        compiled, tc = _compile(g, p_published)
+        t = _best(lambda: _block(compiled(p_published)), min_time, min_reps=1)
         extra = dict(form=form, layout=layout, steps=grad_steps)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_s", t, **extra)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_compile_s", tc, **extra)

@@ -14,6 +14,14 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
     rigid-body chains (``SerialArm``) only: M in Jacobian form and the bias in Newton–Euler
     form from forward JVPs of the body frames, no reverse mode; unrolled Cholesky
     (:func:`dynamo._core.fastdyn.rigid_body_dynamics`).
+``"trigonometric"``
+    natural Lagrangians whose M and V are trigonometric polynomials of degree ≤ 2 in each
+    angle (and polynomials in the other coordinates): every rigid chain or linkage, e.g.
+    the PHANToM and the C-arm. M and V are sampled from the Lagrangian on a small grid and
+    interpolated exactly, once per parameter set; M, the bias and G are then sums of a few
+    trigonometric terms, without autodiff (:mod:`dynamo._core.trigpoly`). Whether the form
+    applies is checked when it is first used (an ``InputError`` says so otherwise), and the
+    coefficients are a differentiable function of the parameters.
 ``"aba"``
     rigid-body chains only, q̈ only (forward dynamics and rollouts; no M or bias): the
     articulated-body algorithm, O(n), unrolled over the links, no factorization
@@ -41,7 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamo._core import engine, fastdyn
+from dynamo._core import engine, fastdyn, trigpoly
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._simulate import explicit_rk_step
 from dynamo.errors import InputError
@@ -52,7 +60,9 @@ Array = jax.Array
 
 __all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "forward_dynamics", "rollout"]
 
-FORMS = ("auto", "engine", "linearized", "jacobian", "aba")
+FORMS = ("auto", "engine", "linearized", "jacobian", "aba", "trigonometric")
+_NATIVE_BATCH_LAST = ("jacobian", "aba", "trigonometric")  # elementwise over trailing batch axes
+_TRIG_KEY = "__trigonometric_coefficients__"
 LAYOUTS = ("batch_first", "batch_last")
 
 
@@ -103,6 +113,43 @@ def _params(model, params, dtype):
     return {k: jnp.asarray(v, dtype) for k, v in p.items()}
 
 
+@functools.lru_cache(maxsize=32)
+def trig_plan(model) -> trigpoly.TrigPlan:
+    """The trigonometric form's static structure for ``model`` (found and checked once, at
+    the published parameters and perturbed ones; ``InputError`` if the form does not apply)."""
+    s = _system(model)
+    return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name))
+
+
+@functools.lru_cache(maxsize=64)
+def _trig_coefficients_cached(model, dtype_name, items):
+    s = _system(model)
+    # sampled in float64 where JAX has it (float32 results then lose nothing to the fit)
+    work = jnp.float64 if jax.config.jax_enable_x64 else dtype_name
+    p = {k: jnp.asarray(v, work) for k, v in items}
+    tp = trig_plan(model)
+    coef = trigpoly.coefficients(tp, s.lagrangian, p)
+    trigpoly.check(tp, s.lagrangian, p, coef=coef, name=repr(s.name))  # at these parameters too
+    return coef.astype(dtype_name)
+
+
+def _prepare(model, form, p):
+    """Add the trigonometric form's coefficients to the parameter dict (no-op otherwise, or
+    when already there). Concrete parameters: computed once per value and checked;
+    traced ones: in the graph, differentiably."""
+    if form != "trigonometric" or _TRIG_KEY in p:
+        return p
+    tp = trig_plan(model)
+    leaves = list(p.values())
+    if trigpoly._concrete(leaves):
+        dtype = jnp.result_type(*leaves)
+        items = tuple(sorted((k, float(v)) for k, v in p.items()))
+        coef = _trig_coefficients_cached(model, jnp.dtype(dtype).name, items)
+    else:
+        coef = trigpoly.coefficients(tp, _system(model).lagrangian, p)
+    return dict(p, **{_TRIG_KEY: coef})
+
+
 # ---------------------------------------------------------------------------
 # One state (or a batch-last stack for the jacobian form): (M, bias)
 # ---------------------------------------------------------------------------
@@ -114,6 +161,8 @@ def _M_b(model, form, q, qd, p):
     if form == "jacobian":
         mass, com, inertia, gravity = inertial_arrays(model.n_dof, p, q.dtype)
         return fastdyn.rigid_body_dynamics(lambda q_: frames(model, q_), q, qd, mass, com, inertia, gravity)
+    if form == "trigonometric":
+        return trigpoly.dynamics(trig_plan(model), p[_TRIG_KEY], q, qd)
     L = _system(model).lagrangian
     if form == "linearized":
         return fastdyn.lagrangian_dynamics(L, q, qd, p)
@@ -141,18 +190,20 @@ def _batched(fn, layout, ndim, form):
         return fn
     if layout == "batch_first":
         return jax.vmap(fn)
-    if form in ("jacobian", "aba"):
+    if form in _NATIVE_BATCH_LAST:
         return fn  # broadcast over the trailing batch axis natively
     return jax.vmap(fn, in_axes=-1, out_axes=-1)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _dynamics_jit(model, form, layout, q, qd, p):
+    p = _prepare(model, form, p)
     return _batched(lambda a, b: _M_b(model, form, a, b, p), layout, q.ndim, form)(q, qd)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _fd_jit(model, form, layout, q, qd, u, p):
+    p = _prepare(model, form, p)
     return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, q.ndim, form)(q, qd, u)
 
 
@@ -164,7 +215,8 @@ def dynamics(model, q, qd, params=None, *, form: str = "auto", layout: str = "ba
     """
     form = _form(model, form)
     q, qd = _check(model, layout, ("q", q), ("qd", qd))
-    return _dynamics_jit(model, form, layout, q, qd, _params(model, params, q.dtype))
+    p = _prepare(model, form, _params(model, params, q.dtype))
+    return _dynamics_jit(model, form, layout, q, qd, p)
 
 
 def mass_matrix(model, q, params=None, *, form: str = "auto", layout: str = "batch_first"):
@@ -177,6 +229,7 @@ def _sharded_fd_fn(model, form, layout):
     """q̈ of batch-first ``(B, n)`` stacks (what ``shard_batched`` splits), one object per
     configuration so that its compilation is reused."""
     def fn(p, q, qd, u):
+        p = _prepare(model, form, p)
         if layout == "batch_last":
             return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form)(q.T, qd.T, u.T).T
         return jax.vmap(lambda a, b, c: _qdd(model, form, a, b, c, p))(q, qd, u)
@@ -201,7 +254,7 @@ def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout
     form = _form(model, form, qdd_only=True)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
     _check_devices(devices, q.ndim, layout)
-    p = _params(model, params, q.dtype)
+    p = _prepare(model, form, _params(model, params, q.dtype))
     if devices is None:
         return _fd_jit(model, form, layout, q, qd, u, p)
     args = (q, qd, u) if layout == "batch_first" else (q.T, qd.T, u.T)
@@ -217,6 +270,7 @@ def _rollout_fn(model, form, layout, steps, unroll_stages, save, ndim):
     n = _system(model).n_dof
 
     def run(p, x0, dt):
+        p = _prepare(model, form, p)
         if layout == "batch_last" or ndim == 1:
             def vf(t, x):
                 q, qd = x[:n], x[n:]
@@ -295,7 +349,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
     n = _system(model).n_dof
     axis = 0 if (layout == "batch_last" or q0.ndim == 1) else 1
     x0 = jnp.concatenate([q0, qd0], axis=axis)
-    p = _params(model, params, q0.dtype)
+    p = _prepare(model, form, _params(model, params, q0.dtype))
     dt_arr = jnp.asarray(dt, q0.dtype)
     if devices is None:
         xT, xs = _rollout_jit(model, form, layout, int(steps), bool(unroll_stages), bool(save), p, x0, dt_arr)

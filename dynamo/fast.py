@@ -1,5 +1,6 @@
 """Fast batched dynamics and RK4 rollouts: ``dynamo.fast.dynamics``, ``forward_dynamics``,
-``rollout`` … with a ``form`` (``"engine"``, ``"linearized"``, ``"jacobian"``, ``"auto"``) and a
+``rollout`` … with a ``form`` (``"engine"``, ``"linearized"``, ``"jacobian"``, ``"aba"``,
+``"trigonometric"``, ``"auto"``) and a
 ``layout`` (``"batch_first"`` or ``"batch_last"``). See :mod:`dynamo._fast`."""
 
 from dynamo._fast import (  # noqa: F401
