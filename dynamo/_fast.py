@@ -51,6 +51,7 @@ import numpy as np
 
 from dynamo._core import engine, fastdyn, trigpoly
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
+from dynamo._core.validation import is_concrete_tree
 from dynamo._simulate import explicit_rk_step
 from dynamo.errors import InputError
 from dynamo.systems import System
@@ -141,7 +142,7 @@ def _prepare(model, form, p):
         return p
     tp = trig_plan(model)
     leaves = list(p.values())
-    if trigpoly._concrete(leaves):
+    if is_concrete_tree(leaves):
         dtype = jnp.result_type(*leaves)
         items = tuple(sorted((k, float(v)) for k, v in p.items()))
         coef = _trig_coefficients_cached(model, jnp.dtype(dtype).name, items)

@@ -38,11 +38,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamo._core.validation import is_concrete_tree
 from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["TrigPlan", "plan", "coefficients", "dynamics", "mass_matrix", "potential_gradient"]
+__all__ = ["TrigPlan", "plan", "check", "coefficients", "dynamics", "mass_matrix", "potential"]
 
 # Per-coordinate bases and the derivative of each basis function as (index, factor).
 _PERIODIC = 5  # 1, cos q, sin q, cos 2q, sin 2q
@@ -168,10 +169,6 @@ def _multi_indices(periodic):
     return list(itertools.product(*[range(_PERIODIC if per else _POLY) for per in periodic]))
 
 
-def _concrete(params) -> bool:
-    return not any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(params))
-
-
 def _dtype(params):
     return jnp.result_type(*jax.tree_util.tree_leaves(params))
 
@@ -289,7 +286,7 @@ def coefficients(tp: TrigPlan, L: Callable, params: Any) -> Array:
     grid, sizes, inverses = _grid(tp.periodic)
     rows, cols = _gather_indices(tp)
     dtype = _dtype(params)
-    if _concrete(params):
+    if is_concrete_tree(params):
         dense = _interpolate(_sample(L, tp.n, grid, params), sizes, inverses, np)
         return jnp.asarray(dense[rows, cols], dtype)
     return _traced_coefficients(tp, L, params)
@@ -421,12 +418,6 @@ def potential(tp: TrigPlan, coef: Array, q: Array) -> Array:
     """V(q) ``(*b)`` (J)."""
     features = _Features(tp, q)
     return _zero(_combine([(t, m, 1.0) for t, m in _entries(tp)[-1]], coef, features, q[0]), q[0])
-
-
-def potential_gradient(tp: TrigPlan, coef: Array, q: Array) -> Array:
-    """G(q) = ∂V/∂q ``(n, *b)``."""
-    features = _Features(tp, q)
-    return jnp.stack([_zero(g, q[0]) for g in _gradient_entries(tp, _entries(tp)[-1], coef, features, q[0])])
 
 
 def dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array) -> Tuple[Array, Array]:

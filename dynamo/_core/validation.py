@@ -10,12 +10,17 @@ import numpy as np
 
 from dynamo.errors import InputError, ParameterError
 
-__all__ = ["as_array", "check_params", "is_concrete"]
+__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree"]
 
 
 def is_concrete(x: Any) -> bool:
     """True when ``x`` holds values (not a tracer inside jit/vmap/grad)."""
     return not isinstance(x, jax.core.Tracer)
+
+
+def is_concrete_tree(tree: Any) -> bool:
+    """True when every leaf of the pytree ``tree`` holds values (none is a tracer)."""
+    return all(is_concrete(v) for v in jax.tree_util.tree_leaves(tree))
 
 
 def as_array(
