@@ -65,3 +65,35 @@ def pytest_collection_modifyitems(config, items):
         name = file_of(item)
         item.add_marker(pytest.mark.xdist_group(_SHARED_GROUPS.get(name, name)))
     items.sort(key=lambda item: rank.get(file_of(item), len(rank)))  # stable: order within a file kept
+
+
+# -- memory maps of compiled programs -------------------------------------------------------
+# XLA:CPU maps each compiled program's code and data as separate memory regions (about 3
+# per object, ~6 per program), freed only when the program is. A worker that runs a few
+# hundred tests accumulates tens of thousands of them; at the kernel's vm.max_map_count
+# (65530 by default) the next mmap fails inside LLVM and the worker dies with a fatal
+# signal (CI, 2026-12-20: "worker 'gw1' crashed" in test_trigonometric.py after ~28 min,
+# while /proc/<worker>/maps grew by ~2000 regions a minute in a local run). So once a
+# worker holds more than _MAP_LIMIT regions, drop every compiled program between tests
+# (jax.clear_caches frees them even while the jitted functions live on; the persistent
+# compilation cache makes the few recompilations cheap).
+_MAPS = "/proc/self/maps"
+_MAP_LIMIT = int(os.environ.get("DYNAMO_TEST_MAP_LIMIT", "30000"))
+
+
+def _map_count() -> int:
+    try:
+        with open(_MAPS, "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux: no such limit to guard
+        return 0
+
+
+@pytest.fixture(autouse=True)
+def _release_compiled_programs():
+    yield
+    if _map_count() > _MAP_LIMIT:
+        import gc
+
+        jax.clear_caches()
+        gc.collect()
