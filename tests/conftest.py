@@ -16,6 +16,14 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)  # by the process that made it
 
+# The suite's time is mostly XLA compiling (LLVM optimizing machine code for programs that
+# then run for milliseconds). LLVM's -O0 leaves the XLA program, its fusions and its
+# floating-point semantics as they are and only skips machine-code optimization: measured on
+# tests/test_fast.py + test_simulate.py, 158 s -> 114 s. Inherited by the notebook kernels
+# and CLI subprocesses; DYNAMO_TEST_XLA_OPTIMIZE=1 (or a level in XLA_FLAGS) keeps XLA's default.
+if os.environ.get("DYNAMO_TEST_XLA_OPTIMIZE") != "1" and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+
 from dynamo._runtime import configure_xla_cpu  # noqa: E402
 
 configure_xla_cpu()  # XLA:CPU deadlock workarounds (dynamo/_runtime.py), before the backend starts
