@@ -28,8 +28,12 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
     (:func:`dynamo._core.fastdyn.articulated_body_forward_dynamics`).
 ``"auto"`` (default)
     for a ``SerialArm``: ``"aba"`` for q̈ and rollouts, ``"jacobian"`` for M and the bias
-    (the fastest of each on the 2-core CPU, ``benchmarks/results/cpu-2026-12-18``); else
-    ``"linearized"``.
+    (the fastest of each on the 2-core CPU, ``benchmarks/results/cpu-2026-12-18``); for
+    another system ``"trigonometric"`` where it applies (the PHANToM, the C-arm: tried
+    once per system, for up to 6 angles), else ``"linearized"`` (the continuum robots,
+    the flexible-joint manipulator). The trigonometric form is 3–120× faster than the
+    linearized one there and its programs compile faster (the PHANToM's in < 1 s instead
+    of 6–17 s), after a one-time plan of 2–6 s per system.
 
 ``layout`` says where the batch axis is: ``"batch_first"`` (``q (B, n)``, vmapped, like
 the rest of dynamo) or ``"batch_last"`` (``q (n, B)``: structure of arrays; the
@@ -75,13 +79,23 @@ def _system(model) -> System:
     raise InputError(f"model must be a dynamo System or a SerialArm, got {type(model).__name__}")
 
 
-def _form(model, form: str, qdd_only: bool = False) -> str:
+_TRACED = object()  # _form's params when they will be traced (rollout_function)
+
+
+def _form(model, form: str, qdd_only: bool = False, params=None) -> str:
     if form not in FORMS:
         raise InputError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
     if form == "auto":
         if isinstance(model, SerialArm):
             return "aba" if qdd_only else "jacobian"
-        return "linearized"
+        form = _auto_lagrangian_form(model)
+        traced = params is _TRACED or (params is not None and not is_concrete_tree(params))
+        if (form == "trigonometric" and traced
+                and trig_plan(model).n_terms > AUTO_TRIG_TRACED_MAX_TERMS):
+            # traced parameters put the grid sampling in the differentiated graph: cheap for
+            # the PHANToM's 10 terms, over a minute of reverse-mode compile for the C-arm's 378
+            return "linearized"
+        return form
     if form in ("jacobian", "aba") and not isinstance(model, SerialArm):
         raise InputError(f"form {form!r} needs a rigid-body chain (SerialArm); "
                          f"{_system(model).name!r} is a Lagrangian only: use 'linearized'")
@@ -119,7 +133,33 @@ def trig_plan(model) -> trigpoly.TrigPlan:
     """The trigonometric form's static structure for ``model`` (found and checked once, at
     the published parameters and perturbed ones; ``InputError`` if the form does not apply)."""
     s = _system(model)
-    return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name))
+    with jax.ensure_compile_time_eval():  # concrete work, also when first called under a user's jit
+        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name))
+
+
+#: ``auto`` tries the trigonometric form only where its grid (5 points per coordinate at
+#: most) times the ``n(n+1)/2 + 1`` sampled rates is no larger than the C-arm's (6 angles):
+#: the plan samples L that often, twice; larger systems get ``linearized`` at once.
+AUTO_TRIG_MAX_SAMPLES = trigpoly.max_grid_samples(6)
+#: with traced parameters (``jax.grad`` with respect to them) ``auto`` keeps the
+#: trigonometric form only for plans of at most this many terms.
+AUTO_TRIG_TRACED_MAX_TERMS = 64
+
+
+@functools.lru_cache(maxsize=32)
+def _auto_lagrangian_form(model) -> str:
+    """``auto`` for a Lagrangian system: ``"trigonometric"`` where its plan applies (found and
+    checked once per system; M, bias and q̈ then cost a few trigonometric terms and compile in
+    well under a second for the PHANToM), else ``"linearized"`` (continuum robots, the
+    flexible-joint manipulator, any Lagrangian that is not natural)."""
+    n = _system(model).n_dof
+    if trigpoly.max_grid_samples(n) > AUTO_TRIG_MAX_SAMPLES:
+        return "linearized"
+    try:
+        trig_plan(model)
+    except InputError:
+        return "linearized"
+    return "trigonometric"
 
 
 @functools.lru_cache(maxsize=64)
@@ -127,11 +167,12 @@ def _trig_coefficients_cached(model, dtype_name, items):
     s = _system(model)
     # sampled in float64 where JAX has it (float32 results then lose nothing to the fit)
     work = jnp.float64 if jax.config.jax_enable_x64 else dtype_name
-    p = {k: jnp.asarray(v, work) for k, v in items}
+    p = {k: np.asarray(v, work) for k, v in items}
     tp = trig_plan(model)
-    coef = trigpoly.coefficients(tp, s.lagrangian, p)
-    trigpoly.check(tp, s.lagrangian, p, coef=coef, name=repr(s.name))  # at these parameters too
-    return coef.astype(dtype_name)
+    with jax.ensure_compile_time_eval():  # concrete parameters: computed now, also under a user's jit
+        coef = trigpoly.coefficients(tp, s.lagrangian, p)
+        trigpoly.check(tp, s.lagrangian, p, coef=coef, name=repr(s.name))  # at these parameters too
+        return coef.astype(dtype_name)
 
 
 def _prepare(model, form, p):
@@ -214,7 +255,7 @@ def dynamics(model, q, qd, params=None, *, form: str = "auto", layout: str = "ba
     Shapes: batch_first ``q, qd (B, n)`` → ``M (B, n, n)``, ``b (B, n)``; batch_last
     ``(n, B)`` → ``M (n, n, B)``, ``b (n, B)``.
     """
-    form = _form(model, form)
+    form = _form(model, form, params=params)
     q, qd = _check(model, layout, ("q", q), ("qd", qd))
     p = _prepare(model, form, _params(model, params, q.dtype))
     return _dynamics_jit(model, form, layout, q, qd, p)
@@ -252,7 +293,7 @@ def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout
     """``q̈ = M⁻¹ (Q − b)`` (rad/s²), ``u`` the generalized force (or the system's input,
     through its input map; the jacobian and aba forms take τ and have no passive force).
     Shapes: as ``q``. ``devices``: split the batch over devices, as in :func:`rollout`."""
-    form = _form(model, form, qdd_only=True)
+    form = _form(model, form, qdd_only=True, params=params)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
     _check_devices(devices, q.ndim, layout)
     p = _prepare(model, form, _params(model, params, q.dtype))
@@ -340,7 +381,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
       ``(q_T, qd_T)`` shaped like ``q0``; with ``save=True`` ``(q_T, qd_T, q_traj, qd_traj)``
       with the trajectories stacked on a new leading axis of length ``steps``.
     """
-    form = _form(model, form, qdd_only=True)
+    form = _form(model, form, qdd_only=True, params=params)
     q0, qd0 = _check(model, layout, ("q0", q0), ("qd0", qd0))
     if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps!r}")
@@ -374,6 +415,6 @@ def rollout_function(model, *, steps: int, form: str = "auto", layout: str = "ba
     """The unjitted pure rollout ``(params, x0, dt) -> (x_T, None)`` behind :func:`rollout`,
     for composing under ``jax.grad``/``jit`` (``x0 = concat(q0, qd0)`` on the state axis;
     params must already be a full dict of arrays)."""
-    form = _form(model, form, qdd_only=True)
+    form = _form(model, form, qdd_only=True, params=_TRACED)
     ndim = 2
     return _rollout_fn(model, form, layout, int(steps), bool(unroll_stages), False, ndim)

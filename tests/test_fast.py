@@ -85,7 +85,7 @@ def test_linearized_form(name):
     q = s.sample_q(jax.random.PRNGKey(4), (B,))
     qd, u = jnp.asarray(rng.uniform(-1, 1, (B, s.n_dof))), jnp.asarray(rng.uniform(-1, 1, (B, s.n_inputs)))
     ref = fast.forward_dynamics(s, q, qd, u, form="engine")
-    assert _rel(fast.forward_dynamics(s, q, qd, u), ref) <= REL  # auto = linearized for a Lagrangian
+    assert _rel(fast.forward_dynamics(s, q, qd, u, form="linearized"), ref) <= REL
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 12])

@@ -13,6 +13,7 @@ import pytest
 
 from dynamo import errors, fast, systems
 from dynamo._core import trigpoly
+from dynamo import _fast
 from dynamo._fast import trig_plan
 from dynamo.published import phantom as pub_phantom
 from dynamo.systems import System
@@ -149,3 +150,31 @@ def test_refused_where_it_does_not_apply():
     gyro = System("gyroscopic", ("a", "b"), lambda q, qd, p: 0.5 * qd @ qd + p["c"] * qd[0] * q[1], {"c": 0.5})
     with pytest.raises(errors.InputError, match="natural Lagrangian"):
         trigpoly.plan(gyro.lagrangian, 2, dict(gyro.params), name="'gyroscopic'")
+
+
+def test_auto_picks_trigonometric_where_it_applies():
+    """``auto`` for a Lagrangian system: the trigonometric form where its plan applies, else
+    linearized (a refused plan, or more coordinates than the plan may sample); with traced
+    parameters, linearized for a plan as large as the C-arm's. auto's q̈ is the engine's."""
+    phantom, carm, continuum, flexpar = (systems.load(n) for n in ("phantom", "carm", "continuum", "flexpar"))
+    assert _fast._form(phantom, "auto", qdd_only=True) == "trigonometric"
+    assert _fast._form(carm, "auto") == "trigonometric"
+    assert _fast._form(continuum, "auto") == "linearized"  # its plan is refused
+    assert _fast._form(flexpar, "auto") == "linearized"  # 8 coordinates: 5⁸ · 37 samples, not tried
+    assert _fast._form(carm, "auto", params=_fast._TRACED) == "linearized"
+    assert _fast._form(phantom, "auto", params=_fast._TRACED) == "trigonometric"
+    rng = np.random.default_rng(9)
+    q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
+    assert _rel(fast.forward_dynamics(phantom, q, qd, u), fast.forward_dynamics(phantom, q, qd, u, form="engine")) <= REL
+
+
+def test_first_use_inside_a_users_jit():
+    """The plan and the coefficients are concrete work: built on first use even when that use
+    is being traced by the caller's jit (caches emptied to make this the first use)."""
+    s = systems.load("phantom")
+    for cache in (_fast.trig_plan, _fast._trig_coefficients_cached, _fast._auto_lagrangian_form):
+        cache.cache_clear()
+    rng = np.random.default_rng(10)
+    q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
+    got = jax.jit(lambda a, b, c: fast.forward_dynamics(s, a, b, c, form="trigonometric"))(q, qd, u)
+    assert _rel(got, fast.forward_dynamics(s, q, qd, u, form="engine")) <= REL

@@ -43,7 +43,7 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["TrigPlan", "plan", "check", "coefficients", "dynamics", "mass_matrix", "potential"]
+__all__ = ["TrigPlan", "plan", "check", "coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
 
 # Per-coordinate bases and the derivative of each basis function as (index, factor).
 _PERIODIC = 5  # 1, cos q, sin q, cos 2q, sin 2q
@@ -79,6 +79,12 @@ class TrigPlan:
     @property
     def n_terms(self) -> int:
         return len(self.terms)
+
+
+def max_grid_samples(n: int) -> int:
+    """Evaluations of L in one sampling of the grid, at most (every coordinate periodic):
+    ``5**n`` configurations times ``n(n+1)/2 + 1`` rates."""
+    return _PERIODIC ** n * (n * (n + 1) // 2 + 1)
 
 
 def _upper(n):
