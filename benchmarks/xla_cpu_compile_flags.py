@@ -18,10 +18,10 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+from _compiled_timing import compile_and_time  # noqa: E402  (benchmarks/)
 from dynamo._runtime import YNN_FLAG  # noqa: E402
 
 SETTINGS = (("entry-point flags", YNN_FLAG),
@@ -56,15 +56,7 @@ def child():
         if form != "linearized":
             pipes.append(("rollout", lambda x: roll(p, x, dt)[0], (x0,), BATCH * STEPS))
         for pipeline, fn, args, count in pipes:
-            t0 = time.perf_counter()
-            compiled = jax.jit(fn).lower(*args).compile()
-            compile_s = time.perf_counter() - t0
-            jax.block_until_ready(compiled(*args))
-            best = float("inf")
-            for _ in range(10):
-                t = time.perf_counter()
-                jax.block_until_ready(compiled(*args))
-                best = min(best, time.perf_counter() - t)
+            _, compile_s, best = compile_and_time(fn, args)
             print(json.dumps(dict(system=name, form=form, pipeline=pipeline, compile_s=compile_s,
                                   per_s=count / best)), flush=True)
 

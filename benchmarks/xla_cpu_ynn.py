@@ -16,7 +16,8 @@ import json
 import os
 import subprocess
 import sys
-import time
+
+from _compiled_timing import compile_and_time  # benchmarks/
 
 FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -52,16 +53,8 @@ def child():
             dt = jnp.asarray(1e-3)
             for metric, fn, args, count in (("forward_dynamics_states_per_s", fd, (q, qd), B),
                                             ("rollout_steps_per_s", lambda x: roll(p, x, dt)[0], (x0,), B * STEPS)):
-                t0 = time.perf_counter()
-                compiled = jax.jit(fn).lower(*args).compile()
-                compile_s = time.perf_counter() - t0
+                compiled, compile_s, best = compile_and_time(fn, args)
                 ynn = compiled.as_text().count('"__ynn_fusion"')
-                jax.block_until_ready(compiled(*args))
-                best = float("inf")
-                for _ in range(10):
-                    t = time.perf_counter()
-                    jax.block_until_ready(compiled(*args))
-                    best = min(best, time.perf_counter() - t)
                 out.append(dict(form=form, layout=layout, batch=B, metric=metric, value=count / best,
                                 compile_s=compile_s, ynn_fusions=ynn))
                 print(json.dumps(out[-1]), flush=True)
