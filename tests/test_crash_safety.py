@@ -14,7 +14,6 @@ into it, i.e. while the experiment itself is running.
 """
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -48,7 +47,16 @@ def _start(tmp, out):
            "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax-cache"), "JAX_PLATFORMS": "cpu"}
     return subprocess.Popen([sys.executable, "-m", "dynamo.cli", "run", str(tmp / "slow.toml"), "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=str(tmp))
+                            env=env, cwd=str(tmp), preexec_fn=_default_sigint)
+
+
+def _default_sigint():
+    """In the child before exec: SIGINT's default disposition, as in a terminal. A child
+    inherits an ignored SIGINT, and Python then installs no KeyboardInterrupt handler: in the
+    full suite the pytest worker had SIGINT ignored by the time this file ran (the SIGINT'd
+    run exited 0 with its results published; reproduced by running this file from a parent
+    that ignores SIGINT)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _staging(out):
@@ -67,15 +75,6 @@ def _wait_until_running(proc, out, timeout=240.0):
     raise AssertionError("the run never started its results folder")
 
 
-def _signal_if_running(proc, sig):
-    """Send ``sig`` unless the process has already exited (then ``Popen.send_signal`` would
-    silently do nothing); True when it was sent."""
-    if proc.poll() is not None:
-        return False
-    proc.send_signal(sig)
-    return True
-
-
 def _looks_complete(path):
     return path.exists() and (path / "metrics.json").exists() and not (path / "INCOMPLETE").exists()
 
@@ -87,22 +86,13 @@ def runs(tmp_path_factory):
     ref = _start(tmp, tmp / "reference")  # complete run (fills the compilation cache)
     ref_out, ref_err = ref.communicate(timeout=600)
     assert ref.returncode == 0, ref_err
-    for attempt in range(3):
-        interrupted, killed = _start(tmp, tmp / "interrupted"), _start(tmp, tmp / "killed")
-        _wait_until_running(interrupted, tmp / "interrupted")
-        int_alive = _signal_if_running(interrupted, signal.SIGINT)
-        _wait_until_running(killed, tmp / "killed")
-        kill_alive = _signal_if_running(killed, signal.SIGKILL)
-        int_out, int_err = interrupted.communicate(timeout=600)
-        killed.communicate(timeout=600)
-        if int_alive and kill_alive:
-            break
-        # a run finished between the poll that saw it running and the signal (a loaded
-        # machine): nothing was tested; clear its results and try again
-        for name in ("interrupted", "killed", ".interrupted.incomplete", ".killed.incomplete"):
-            shutil.rmtree(tmp / name, ignore_errors=True)
-    else:
-        raise AssertionError("three times a run finished before its signal could be sent")
+    interrupted, killed = _start(tmp, tmp / "interrupted"), _start(tmp, tmp / "killed")
+    _wait_until_running(interrupted, tmp / "interrupted")
+    interrupted.send_signal(signal.SIGINT)
+    _wait_until_running(killed, tmp / "killed")
+    killed.send_signal(signal.SIGKILL)
+    int_out, int_err = interrupted.communicate(timeout=600)
+    killed.communicate(timeout=600)
     after_kill = {p.name: sorted(os.listdir(p)) for p in tmp.iterdir() if p.name.endswith("killed.incomplete")}
     rerun = _start(tmp, tmp / "killed")  # the same command again
     rerun_out, rerun_err = rerun.communicate(timeout=600)
