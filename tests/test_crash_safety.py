@@ -45,18 +45,16 @@ qd_max = 1.0
 def _start(tmp, out):
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
            "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax-cache"), "JAX_PLATFORMS": "cpu"}
-    return subprocess.Popen([sys.executable, "-m", "dynamo.cli", "run", str(tmp / "slow.toml"), "--out", str(out),
+    # the CLI with SIGINT raising KeyboardInterrupt, as in a terminal: a child inherits an
+    # ignored SIGINT, and Python then installs no handler. In the full suite the pytest worker
+    # had SIGINT ignored by the time this file ran, and the SIGINT'd run completed (exit 0,
+    # results published); running this file from a parent that ignores SIGINT reproduces
+    # it. (Set in the child's own code rather than a preexec_fn, which forks a threaded process.)
+    launcher = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                "sys.argv = ['dynamo'] + sys.argv[1:]; runpy.run_module('dynamo.cli', run_name='__main__')")
+    return subprocess.Popen([sys.executable, "-c", launcher, "run", str(tmp / "slow.toml"), "--out", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=str(tmp), preexec_fn=_default_sigint)
-
-
-def _default_sigint():
-    """In the child before exec: SIGINT's default disposition, as in a terminal. A child
-    inherits an ignored SIGINT, and Python then installs no KeyboardInterrupt handler: in the
-    full suite the pytest worker had SIGINT ignored by the time this file ran (the SIGINT'd
-    run exited 0 with its results published; reproduced by running this file from a parent
-    that ignores SIGINT)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+                            env=env, cwd=str(tmp))
 
 
 def _staging(out):
