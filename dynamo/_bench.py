@@ -327,6 +327,8 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 for pname, ((fn, args), count) in sharded_pipes.items():
                     if pname not in pipes:
                         continue
+                    # (the parameters are constants of these programs: shard_map's in_specs
+                    # cover the batched arguments only)
                     compiled, tc = _compile(fn, *args)
                     t = _best(lambda: _block(compiled(*args)), min_time)
                     metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
@@ -339,20 +341,27 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 q, qd = q.T, qd.T
             u = jnp.zeros_like(q)
             bat = lambda f: _fast._batched(f, layout, 2, form)  # noqa: E731
+            # the parameters (and the trigonometric coefficients) are an argument of each
+            # program, as in dynamo.fast: constants would be folded into it, which compiles
+            # faster (the C-arm's trigonometric rollout ~2x) than what a user's call gets
             pipelines = {
-                "mass_matrix": (bat(lambda a: _fast._M_b(model, form, a, jnp.zeros_like(a), p)[0]), (q,), B),
-                "bias": (bat(lambda a, b: _fast._M_b(model, form, a, b, p)[1]), (q, qd), B),
-                "forward_dynamics": (bat(lambda a, b, c: _fast._qdd(model, form, a, b, c, p)), (q, qd, u), B),
+                "mass_matrix": (lambda pp, a: bat(lambda a_: _fast._M_b(model, form, a_, jnp.zeros_like(a_), pp)[0])(a),
+                                (q,), B),
+                "bias": (lambda pp, a, b: bat(lambda a_, b_: _fast._M_b(model, form, a_, b_, pp)[1])(a, b), (q, qd), B),
+                "forward_dynamics": (lambda pp, a, b, c: bat(lambda a_, b_, c_: _fast._qdd(model, form, a_, b_, c_, pp))(a, b, c),
+                                     (q, qd, u), B),
             }
             if form == "engine":
-                pipelines["coriolis"] = (jax.vmap(lambda a, b: engine.coriolis_matrix(L, a, b, p)), (q, qd), B)
+                pipelines["coriolis"] = (lambda pp, a, b: jax.vmap(lambda a_, b_: engine.coriolis_matrix(L, a_, b_, pp))(a, b),
+                                         (q, qd), B)
             roll = _fast._rollout_fn(model, form, layout, steps, False, False, 2)
             axis = 0 if layout == "batch_last" else 1
             x0 = jnp.concatenate([q, qd], axis=axis)
-            pipelines["rollout"] = (lambda x: roll(p, x, jnp.asarray(dt, dtype))[0], (x0,), B * steps)
+            pipelines["rollout"] = (lambda pp, x: roll(pp, x, jnp.asarray(dt, dtype))[0], (x0,), B * steps)
             for pname, (fn, args, count) in pipelines.items():
                 if pname not in pipes or (form == "aba" and pname in ("mass_matrix", "bias")):
                     continue  # the articulated-body algorithm gives q̈ only
+                args = (p,) + args
                 compiled, tc = _compile(fn, *args)
                 t = _best(lambda: _block(compiled(*args)), min_time)
                 metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
@@ -390,19 +399,21 @@ def _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes):
     model, system, _ = _model(name)
     p = _fast._params(model, None, dtype)
     n = system.n_dof
-    qdd = lambda a, b: fastdyn.cholesky_solve(M_fn(a, p), -b_fn(a, b, p))  # noqa: E731
+    qdd = lambda pp, a, b: fastdyn.cholesky_solve(M_fn(a, pp), -b_fn(a, b, pp))  # noqa: E731
     for B in batches:
         q, qd = _states(system, B, dtype)
         x0 = jnp.concatenate([q, qd], axis=1)
-        pipelines = {
-            "mass_matrix": (jax.vmap(lambda a: M_fn(a, p)), (q,), B),
-            "bias": (jax.vmap(lambda a, b: b_fn(a, b, p)), (q, qd), B),
-            "forward_dynamics": (jax.vmap(qdd), (q, qd), B),
-            "rollout": (_rk4_rollout(qdd, n, steps, jnp.asarray(dt, dtype)), (x0,), B * steps),
+        pipelines = {  # the parameters are an argument, as for dynamo's pipelines
+            "mass_matrix": (lambda pp, a: jax.vmap(lambda a_: M_fn(a_, pp))(a), (q,), B),
+            "bias": (lambda pp, a, b: jax.vmap(lambda a_, b_: b_fn(a_, b_, pp))(a, b), (q, qd), B),
+            "forward_dynamics": (lambda pp, a, b: jax.vmap(lambda a_, b_: qdd(pp, a_, b_))(a, b), (q, qd), B),
+            "rollout": (lambda pp, x: _rk4_rollout(lambda a, b: qdd(pp, a, b), n, steps, jnp.asarray(dt, dtype))(x),
+                        (x0,), B * steps),
         }
         for pname, (fn, args, count) in pipelines.items():
             if pname not in pipes:
                 continue
+            args = (p,) + args
             compiled, tc = _compile(fn, *args)
             t = _best(lambda: _block(compiled(*args)), min_time)
             metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"

@@ -413,8 +413,19 @@ def _square(tp, entries, like):
     return M
 
 
+def _tie(coef, *state):
+    """``coef`` made to depend on the state, for XLA: inside a loop (an RK4 rollout's
+    ``lax.scan``) the coefficients are loop-invariant, and XLA's loop-invariant code motion
+    would hoist every scalar ``coef[t]`` (and ``factor · coef[t]``) out of the loop into
+    its carried state — ~650 scalars for the C-arm, which made its rollout compile 4x
+    slower (~27 s) and run 2x slower than q̈ alone suggests. An optimization barrier over
+    the coefficients and the state together keeps them in the loop body."""
+    return jax.lax.optimization_barrier((coef,) + state)
+
+
 def mass_matrix(tp: TrigPlan, coef: Array, q: Array) -> Array:
     """M(q) ``(n, n, *b)`` from the coefficients; ``q (n, *b)``."""
+    coef, q = _tie(coef, q)
     features = _Features(tp, q)
     M = _square(tp, _mass_entries(tp, coef, features, q[0]), q[0])
     return jnp.stack([jnp.stack([_zero(v, q[0]) for v in row]) for row in M])
@@ -432,6 +443,7 @@ def dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array) -> Tuple[Array, Arr
     ``q, qd (n, *b)``: one state or a batch-last stack (elementwise over trailing axes).
     """
     n = tp.n
+    coef, q, qd = _tie(coef, q, qd)
     like = q[0]
     features = _Features(tp, q)
     entries = _entries(tp)
