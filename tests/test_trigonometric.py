@@ -178,3 +178,21 @@ def test_first_use_inside_a_users_jit():
     q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
     got = jax.jit(lambda a, b, c: fast.forward_dynamics(s, a, b, c, form="trigonometric"))(q, qd, u)
     assert _rel(got, fast.forward_dynamics(s, q, qd, u, form="engine")) <= REL
+
+
+def test_rollout_loop_state_holds_no_hoisted_coefficients():
+    """XLA's loop-invariant code motion must not lift the coefficients' scalars (coef[t],
+    factor · coef[t]) out of an RK4 rollout's loops into their carried state: for the C-arm
+    that was ~650 scalars, a 3-4x slower compile and a 2x slower rollout (trigpoly._tie
+    prevents it). Without the barrier this program's loops carry 7 scalars each."""
+    import re
+
+    s = systems.load("phantom")
+    p = _fast._prepare(s, "trigonometric", _fast._params(s, None, jnp.float64))
+    run = _fast._rollout_fn(s, "trigonometric", "batch_first", 5, False, False, 2)
+    text = jax.jit(run).lower(p, jnp.zeros((4, 2 * s.n_dof)), jnp.asarray(1e-3)).compile().as_text()
+    states = [line.split(" = ", 1)[1].split(" while(")[0] for line in text.splitlines() if " while(" in line]
+    assert states, "no while loop in the compiled rollout"
+    for state in states:
+        scalars = re.findall(r"f64\[1?\]", state)  # t, dt: at most these two are scalars
+        assert len(scalars) <= 2, f"{len(scalars)} scalars in a loop state: {state[:200]}"
