@@ -261,17 +261,19 @@ def _dynamo_variants(name, model):
             ("trigonometric_batch_last", "trigonometric", "batch_last")]
 
 
-def _on_devices(fn, *args):
-    """``(fn with its batch-first args split over every device, the args placed there)``:
-    the program of :func:`dynamo.sharding.shard_batched`, without its host-side padding."""
+def _on_devices(fn, params, *args):
+    """``(fn with its batch-first args split over every device and the parameters
+    replicated, the arguments placed there)``: the program of
+    :func:`dynamo.sharding.shard_batched`, without its host-side padding."""
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
     from dynamo._core.sharding import AXIS, _sharded, batch_mesh
 
     mesh = batch_mesh("all")
-    placed = tuple(jax.device_put(a, NamedSharding(mesh, PartitionSpec(AXIS))) for a in args)
-    return _sharded(fn, mesh, (True,) * len(args)), placed
+    placed = (jax.device_put(params, NamedSharding(mesh, PartitionSpec())),)
+    placed += tuple(jax.device_put(a, NamedSharding(mesh, PartitionSpec(AXIS))) for a in args)
+    return _sharded(fn, mesh, (False,) + (True,) * len(args)), placed
 
 
 def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick):
@@ -319,16 +321,14 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 fd = _fast._sharded_fd_fn(model, form, layout)
                 roll = _fast._sharded_rollout_fn(model, form, layout, steps, False, False)
                 dt_arr = jnp.asarray(dt, dtype)
-                sharded_pipes = {
-                    "forward_dynamics": (_on_devices(lambda a, b, c: fd(p, a, b, c), q, qd, jnp.zeros_like(q)), B),
-                    "rollout": (_on_devices(lambda x: roll(p, x, dt_arr)[0], jnp.concatenate([q, qd], axis=1)),
+                sharded_pipes = {  # the parameters an argument, replicated
+                    "forward_dynamics": (_on_devices(fd, p, q, qd, jnp.zeros_like(q)), B),
+                    "rollout": (_on_devices(lambda pp, x: roll(pp, x, dt_arr)[0], p, jnp.concatenate([q, qd], axis=1)),
                                 B * steps),
                 }
                 for pname, ((fn, args), count) in sharded_pipes.items():
                     if pname not in pipes:
                         continue
-                    # (the parameters are constants of these programs: shard_map's in_specs
-                    # cover the batched arguments only)
                     compiled, tc = _compile(fn, *args)
                     t = _best(lambda: _block(compiled(*args)), min_time)
                     metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
