@@ -342,8 +342,8 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             u = jnp.zeros_like(q)
             bat = lambda f: _fast._batched(f, layout, 2, form)  # noqa: E731
             # the parameters (and the trigonometric coefficients) are an argument of each
-            # program, as in dynamo.fast: constants would be folded into it, which compiles
-            # faster (the C-arm's trigonometric rollout ~2x) than what a user's call gets
+            # program, as in dynamo.fast: closed over, XLA would fold them in as constants,
+            # which is not the program a user's call compiles (nor its speed)
             pipelines = {
                 "mass_matrix": (lambda pp, a: bat(lambda a_: _fast._M_b(model, form, a_, jnp.zeros_like(a_), pp)[0])(a),
                                 (q,), B),
