@@ -31,7 +31,7 @@ from dynamo._core.engine import (
 )
 from dynamo._core.rigid_body import parallel_axis, rigid_body_energies
 from dynamo._core.constraints import constrained_forward_dynamics  # noqa: F401
-from dynamo._simulate import Trajectory, energy_drift, explicit_rk_step, rk4_step, simulate
+from dynamo._simulate import SIMULATE_FORMS, Trajectory, energy_drift, explicit_rk_step, rk4_step, simulate
 from dynamo.systems import System
 from dynamo._ik import IKResult, make_ik_solver, solve_ik  # noqa: F401  (inverse kinematics)
 
@@ -57,6 +57,7 @@ __all__ = [
     "power",
     "rigid_body_energies",
     "rk4_step",
+    "SIMULATE_FORMS",
     "simulate",
     "System",
     "systems",

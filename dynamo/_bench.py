@@ -236,7 +236,7 @@ def _rk4_rollout(qdd, n, steps, dt):
     import jax
     import jax.numpy as jnp
 
-    from dynamo._simulate import explicit_rk_step
+    from dynamo._core.integrators import explicit_rk_step
 
     def vf(t, x):
         return jnp.concatenate([x[n:], qdd(x[:n], x[n:])])

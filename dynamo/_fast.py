@@ -56,14 +56,15 @@ import numpy as np
 from dynamo._core import engine, fastdyn, trigpoly
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import is_concrete_tree
-from dynamo._simulate import explicit_rk_step
+from dynamo._core.integrators import explicit_rk_step
 from dynamo.errors import InputError
 from dynamo.systems import System
 from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays, joint_transform, motion_subspaces
 
 Array = jax.Array
 
-__all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "forward_dynamics", "rollout"]
+__all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "inverse_dynamics", "inverse_dynamics_function",
+           "forward_dynamics", "rollout"]
 
 FORMS = ("auto", "engine", "linearized", "jacobian", "aba", "trigonometric")
 _NATIVE_BATCH_LAST = ("jacobian", "aba", "trigonometric")  # elementwise over trailing batch axes
@@ -264,6 +265,48 @@ def dynamics(model, q, qd, params=None, *, form: str = "auto", layout: str = "ba
 def mass_matrix(model, q, params=None, *, form: str = "auto", layout: str = "batch_first"):
     """M(q) (kg, kg m²) — :func:`dynamics`'s first output (shapes there)."""
     return dynamics(model, q, jnp.zeros_like(jnp.asarray(q, float)), params, form=form, layout=layout)[0]
+
+
+def _tau(model, form, q, qd, qdd, p):
+    """Generalized force ``τ = M q̈ + b − passive force`` at one state (or a batch-last stack)."""
+    M, b = _M_b(model, form, q, qd, p)
+    tau = jnp.einsum("ij...,j...->i...", M, qdd) + b
+    s = _system(model)
+    if form == "jacobian" or s.force is None:
+        return tau
+    return tau - s.force(q, qd, p)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _id_jit(model, form, layout, q, qd, qdd, p):
+    p = _prepare(model, form, p)
+    return _batched(lambda a, b, c: _tau(model, form, a, b, c, p), layout, q.ndim, form)(q, qd, qdd)
+
+
+def inverse_dynamics(model, q, qd, qdd, params=None, *, form: str = "auto", layout: str = "batch_first"):
+    """``τ = M q̈ + C q̇ + G − passive force`` (N, N m): the generalized force that produces
+    ``qdd`` (the jacobian form has no passive force). Shapes: as ``q`` — ``(n,)``,
+    ``(B, n)`` batch_first or ``(n, B)`` batch_last."""
+    form = _form(model, form, params=params)
+    q, qd, qdd = _check(model, layout, ("q", q), ("qd", qd), ("qdd", qdd))
+    p = _prepare(model, form, _params(model, params, q.dtype))
+    return _id_jit(model, form, layout, q, qd, qdd, p)
+
+
+def inverse_dynamics_function(model, params=None, *, form: str = "auto", dtype=None):
+    """A pure one-state ``tau(q (n,), qd (n,), qdd (n,)) -> (n,)`` at fixed ``params``, for
+    use inside traced code (a policy of :func:`dynamo.simulate`, a loss): the parameters are
+    checked and, for the trigonometric form, its coefficients computed once, here (concrete
+    parameters; traced ones are carried into the graph, differentiably). ``dtype``: of the
+    parameters (default: JAX's default float)."""
+    form = _form(model, form, params=params)
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    p = _prepare(model, form, _params(model, params, dtype))
+
+    def tau(q, qd, qdd):
+        return _tau(model, form, q, qd, qdd, p)
+
+    return tau
 
 
 @functools.lru_cache(maxsize=64)

@@ -9,16 +9,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamo import _fast
 from dynamo._core import engine
+from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
-from dynamo._core.validation import as_array, is_concrete
+from dynamo._core.validation import as_array, is_concrete, is_concrete_tree
 from dynamo.errors import InputError, NonFiniteStateError
 from dynamo.systems import System
 
 Array = jax.Array
 Policy = Callable[[Array, Array, Any], Array]
 
-__all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS"]
+__all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS", "SIMULATE_FORMS"]
+
+#: The ``form`` of :func:`simulate`'s q̈ (see :mod:`dynamo.fast`): ``"engine"`` (Hessian of L,
+#: the straightforward path), ``"linearized"``, ``"trigonometric"``, or ``"auto"``.
+SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric")
 
 
 class Trajectory(NamedTuple):
@@ -36,67 +42,22 @@ class Trajectory(NamedTuple):
     u: Array
 
 
-# Butcher tableaus (A, b, c) of the explicit Runge–Kutta methods offered by `simulate`.
-TABLEAUS = {
-    # classical fourth-order Runge–Kutta
-    "rk4": (((0, 0, 0, 0), (0.5, 0, 0, 0), (0, 0.5, 0, 0), (0, 0, 1, 0)),
-            (1 / 6, 1 / 3, 1 / 3, 1 / 6), (0, 0.5, 0.5, 1)),
-    # Kutta's 3/8 rule: a different fourth-order method (used to generate data that the
-    # estimators do not share an integrator with)
-    "rk38": (((0, 0, 0, 0), (1 / 3, 0, 0, 0), (-1 / 3, 1, 0, 0), (1, -1, 1, 0)),
-             (1 / 8, 3 / 8, 3 / 8, 1 / 8), (0, 1 / 3, 2 / 3, 1)),
-    # explicit midpoint (second order)
-    "midpoint": (((0, 0), (0.5, 0)), (0, 1), (0, 0.5)),
-}
-
-
-def explicit_rk_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt: Array,
-                     method: str = "rk4", unroll: bool = False) -> Array:
-    """One step of an explicit Runge–Kutta method (``TABLEAUS``) for ``ẋ = f(t, x)``.
-
-    The stages run as a ``lax.scan`` so that ``f`` is compiled once, not once per stage
-    (the compile time of a rollout is dominated by the size of ``f``); ``unroll=True``
-    writes the stages out instead (fewer loop iterations on a GPU, ~stages× the compile).
-    ``x`` may have any shape (e.g. a batch-last ``(2n, B)`` stack).
-    """
-    A, b, c = (jnp.asarray(v, x.dtype) for v in TABLEAUS[method])
-    stages = A.shape[0]
-    if unroll:
-        ks = []
-        for i in range(stages):
-            incr = sum((float(TABLEAUS[method][0][i][j]) * ks[j] for j in range(i)
-                        if TABLEAUS[method][0][i][j]), jnp.zeros_like(x))
-            ks.append(f(t + c[i] * dt, x + dt * incr))
-        return x + dt * sum(float(bj) * k for bj, k in zip(TABLEAUS[method][1], ks))
-
-    def stage(K, inputs):
-        i, a_i, c_i = inputs
-        k = f(t + c_i * dt, x + dt * jnp.tensordot(a_i, K, axes=1))
-        return K.at[i].set(k), None
-
-    K0 = jnp.zeros((stages,) + x.shape, x.dtype)
-    K, _ = jax.lax.scan(stage, K0, (jnp.arange(stages), A, c))
-    return x + dt * jnp.tensordot(b, K, axes=1)
-
-
-def rk4_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt: Array) -> Array:
-    """One classical Runge–Kutta step of ``ẋ = f(t, x)``."""
-    return explicit_rk_step(f, t, x, dt, "rk4")
-
-
 def _input(system: System, policy: Optional[Policy], t, x, policy_params):
     if policy is None:
         return jnp.zeros((system.n_inputs,), x.dtype)
     return jnp.asarray(policy(t, x, policy_params), x.dtype)
 
 
-def _rollout_one(system, policy, steps, save_every, method, params, policy_params, q0, qd0, t0, dt):
+def _rollout_one(system, policy, steps, save_every, method, form, params, policy_params, q0, qd0, t0, dt):
     n = system.n_dof
+    # no-op when the caller added the coefficients (concrete params); traced ones
+    # (batch_params, jax.grad) get them here, differentiably, once per rollout
+    params = _fast._prepare(system, form, params)
 
     def vector_field(t, x):
         q, qd = x[:n], x[n:]
         u = _input(system, policy, t, x, policy_params)
-        return jnp.concatenate([qd, system._qdd(q, qd, u, params)])
+        return jnp.concatenate([qd, _fast._qdd(system, form, q, qd, u, params)])
 
     def inner(carry, _):
         t, x = carry
@@ -115,9 +76,10 @@ def _rollout_one(system, policy, steps, save_every, method, params, policy_param
     return xs[:, :n], xs[:, n:], us
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6))
-def _rollout(system, policy, steps, save_every, method, batch_states, batch_params, params, policy_params, q0, qd0, t0, dt):
-    fn = functools.partial(_rollout_one, system, policy, steps, save_every, method)
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
+def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, policy_params,
+             q0, qd0, t0, dt):
+    fn = functools.partial(_rollout_one, system, policy, steps, save_every, method, form)
     if batch_states or batch_params:
         in_axes = (0 if batch_params else None, None, 0 if batch_states else None,
                    0 if batch_states else None, None, None)
@@ -126,10 +88,10 @@ def _rollout(system, policy, steps, save_every, method, batch_states, batch_para
 
 
 @functools.lru_cache(maxsize=64)
-def _rollout_fn(system, policy, steps, save_every, method, batch_states, batch_params):
+def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params):
     """One function object per static configuration (so a sharded compile is reused)."""
     def fn(params, policy_params, q0, qd0, t0, dt):
-        return _rollout(system, policy, steps, save_every, method, batch_states, batch_params,
+        return _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params,
                         params, policy_params, q0, qd0, t0, dt)
 
     return fn
@@ -152,6 +114,7 @@ def simulate(
     progress: bool = False,
     method: str = "rk4",
     devices: Devices = None,
+    form: str = "auto",
 ) -> Trajectory:
     """Roll out ``system`` with fixed-step RK4 (or another ``method``) from ``(q0, qd0)``.
 
@@ -179,6 +142,13 @@ def simulate(
         :func:`dynamo.sharding.batch_mesh`); ``None`` runs on the default device. The
         result equals the unsharded one (bit-identical, or within one ulp where XLA
         vectorises the per-device batch shape differently); any batch size works.
+      form: how q̈ is computed, one of ``SIMULATE_FORMS``. ``"auto"`` (default) takes the
+        trigonometric form of :mod:`dynamo.fast` where it applies (natural Lagrangians of
+        rigid bodies: the PHANToM, the C-arm; with traced or batched parameters only for
+        plans of at most 64 terms) and the ``"engine"`` elsewhere; every form gives the
+        engine's q̈ to ~1e-12 in float64 (tested), the trigonometric one compiles and runs
+        far faster (PHANToM tracking rollout of 16000 RK steps: ~6 s against ~60 s on 2
+        CPU cores, first call).
 
     Returns:
       :class:`Trajectory` with ``q, qd: (*batch, T, n)``, ``u: (*batch, T, m)``.
@@ -206,9 +176,13 @@ def simulate(
         if batch_states and q0.shape[0] != size:
             raise InputError(f"state batch {q0.shape[0]} and parameter batch {size} differ")
     dtype = q0.dtype
+    traced = batch_params or not is_concrete_tree(params)
+    form = _simulation_form(system, form, traced)
     if policy is not None:
         _check_policy(system, policy, policy_params, dtype)
     params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
+    if not traced:
+        params = _fast._prepare(system, form, params)  # concrete: computed once and cached
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
 
@@ -218,7 +192,7 @@ def simulate(
             raise InputError("devices= shards a batch: give q0, qd0 of shape (B, n) or batch_params=True")
 
     def run(q_start, qd_start, t_start, n_steps):
-        fn = _rollout_fn(system, policy, int(n_steps), int(save_every), method, batch_states, batch_params)
+        fn = _rollout_fn(system, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params)
         args = (params, policy_params, q_start, qd_start, t_start, dt)
         if devices is None:
             return fn(*args)
@@ -249,6 +223,17 @@ def simulate(
     if check_finite and is_concrete(q):
         _raise_if_non_finite(system, q, qd, save_every)
     return Trajectory(t=t, q=q, qd=qd, u=u)
+
+
+def _simulation_form(system: System, form: str, traced: bool) -> str:
+    if not isinstance(form, str) or form not in SIMULATE_FORMS:
+        raise InputError(f"form must be one of {', '.join(SIMULATE_FORMS)}, got {form!r}")
+    if form == "auto":
+        auto = _fast._form(system, "auto", qdd_only=True, params=_fast._TRACED if traced else None)
+        return auto if auto == "trigonometric" else "engine"
+    if form == "trigonometric":
+        _fast.trig_plan(system)  # InputError when the form does not apply
+    return form
 
 
 def _positive_finite_scalar(x) -> bool:

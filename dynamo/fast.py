@@ -8,11 +8,14 @@ from dynamo._fast import (  # noqa: F401
     LAYOUTS,
     dynamics,
     forward_dynamics,
+    inverse_dynamics,
+    inverse_dynamics_function,
     mass_matrix,
     rollout,
     rollout_function,
 )
 from dynamo._core.fastdyn import UNROLL_MAX, cholesky_solve  # noqa: F401
 
-__all__ = ["FORMS", "LAYOUTS", "dynamics", "forward_dynamics", "mass_matrix", "rollout",
+__all__ = ["FORMS", "LAYOUTS", "dynamics", "forward_dynamics", "inverse_dynamics", "inverse_dynamics_function",
+           "mass_matrix", "rollout",
            "rollout_function", "cholesky_solve", "UNROLL_MAX"]

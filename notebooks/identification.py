@@ -129,16 +129,19 @@ print(f"condition number {float(cond_of(coeffs0)):.3g} -> {float(cond_of(coeffs)
 # ## 4. Measured data
 # The data-generating loop tracks the Fourier trajectory with feed-forward + PD, simulated
 # with the 3/8 rule at 4 kHz; we keep the 1 kHz samples, add 1e-5 rad of position noise
-# and 1 % (of each joint's RMS) torque noise.
+# and 1 % (of each joint's RMS) torque noise. The feed-forward is `dynamo.fast`'s inverse
+# dynamics at the plant's parameters (the trigonometric form: equal to the engine's to
+# ~1e-15, and about 10x cheaper to compile inside the rollout).
 
 # %%
 fs, sub, duration = 1000.0, 4, 4.0
 kp, kd = jnp.array([2.0, 2.0, 1.0]), jnp.array([0.05, 0.05, 0.02])
+feedforward = dynamo.fast.inverse_dynamics_function(phantom, params)
 
 
 def tracking(t, x, c):
     qr, vr, ar = identify.fourier_trajectory(c, q_mid, omega, jnp.reshape(t, (1,)))
-    ff = dynamo.inverse_dynamics(phantom.lagrangian, qr[0], vr[0], ar[0], params)
+    ff = feedforward(qr[0], vr[0], ar[0])
     return ff + kp * (qr[0] - x[:3]) + kd * (vr[0] - x[3:])
 
 

@@ -88,6 +88,32 @@ def test_linearized_form(name):
     assert _rel(fast.forward_dynamics(s, q, qd, u, form="linearized"), ref) <= REL
 
 
+def test_inverse_dynamics_every_form():
+    """fast.inverse_dynamics (and its one-state function) = System.inverse_dynamics (the
+    engine's M q̈ + b − passive force) for the PHANToM and a damped double pendulum, every
+    Lagrangian form and both layouts; and it inverts forward_dynamics."""
+    damped = dynamo.System(
+        "damped_double_pendulum", ("a", "b"),
+        lambda q, qd, p: (0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
+                          + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))),
+        {"m": 1.2, "c": 0.3}, force=lambda q, qd, p: -p["c"] * qd)
+    rng = np.random.default_rng(7)
+    for s in (systems.load("phantom"), damped):
+        n = s.n_dof
+        q, qd, qdd = (jnp.asarray(rng.uniform(-1, 1, (B, n))) for _ in range(3))
+        ref = jax.vmap(s.inverse_dynamics)(q, qd, qdd)
+        for form in ("auto", "engine", "linearized", "trigonometric"):
+            assert _rel(fast.inverse_dynamics(s, q, qd, qdd, form=form), ref) <= REL, (s.name, form)
+        got = fast.inverse_dynamics(s, q.T, qd.T, qdd.T, form="trigonometric", layout="batch_last")
+        assert got.shape == (n, B) and _rel(got.T, ref) <= REL
+        tau = jax.jit(fast.inverse_dynamics_function(s))
+        assert _rel(tau(q[0], qd[0], qdd[0]), ref[0]) <= REL
+        back = fast.forward_dynamics(s, q, qd, ref, form="engine")
+        assert _rel(back, qdd) <= 1e-10  # through M⁻¹: the condition number of M
+    with pytest.raises(errors.InputError, match=r"qdd must have shape \(n,\) or \(B, n\) with n = 3"):
+        fast.inverse_dynamics(systems.load("phantom"), jnp.zeros(3), jnp.zeros(3), jnp.zeros(2))
+
+
 @pytest.mark.parametrize("n", [1, 2, 5, 12])
 def test_unrolled_cholesky(n):
     rng = np.random.default_rng(n)

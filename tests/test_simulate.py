@@ -147,3 +147,61 @@ def test_simulate_bad_input(phantom):
         dynamo.simulate(phantom, q0, jnp.array([0.0, jnp.inf, 0.0]), dt=1e-3, steps=10)
     with pytest.raises(dynamo.errors.ParameterError, match="miss key"):
         dynamo.simulate(phantom, q0, q0, dt=1e-3, steps=10, params={"g": 9.81})
+
+
+# -- forms: simulate's q̈ from dynamo.fast ---------------------------------------------
+
+def _drive(t, x, k):
+    """A policy that exercises every term: PD towards a point plus a sinusoid."""
+    n = x.shape[0] // 2
+    return -k * (x[:n] - 0.3) - 0.1 * x[n:] + jnp.sin(5.0 * t) * jnp.arange(1.0, n + 1.0)
+
+
+@pytest.fixture(scope="module")
+def phantom_forms(phantom):
+    q0 = phantom.sample_q(jax.random.PRNGKey(5), (3,))
+    qd0 = jax.random.uniform(jax.random.PRNGKey(6), (3, 3), minval=-1.0, maxval=1.0)
+    run = lambda form: dynamo.simulate(phantom, q0, qd0, dt=1e-3, steps=300, save_every=10,  # noqa: E731
+                                       policy=_drive, policy_params=2.0, form=form)
+    # (linearized is checked against the engine in test_fast; auto is trigonometric here)
+    return {form: run(form) for form in ("engine", "auto", "trigonometric")}
+
+
+@pytest.mark.parametrize("form", ["auto", "trigonometric"])
+def test_simulate_forms_match_the_engine(phantom_forms, form):
+    """Every form rolls out the engine's trajectory (300 RK4 steps under a policy) to 1e-12."""
+    ref, got = phantom_forms["engine"], phantom_forms[form]
+    assert float(jnp.max(jnp.abs(ref.q[:, -1] - ref.q[:, 0]))) > 0.1  # it moved
+    for a, b in ((ref.q, got.q), (ref.qd, got.qd), (ref.u, got.u)):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(a))))
+
+
+def test_simulate_auto_gradient_and_parameter_batch_match_the_engine():
+    """auto with traced parameters (jax.grad) and with batch_params takes the trigonometric
+    form in the graph (a 1-DOF pendulum with damping): same values and gradients as the engine."""
+    q0, qd0 = jnp.array([[0.5], [1.0]]), jnp.zeros((2, 1))
+    p = PENDULUM.check_params()
+
+    def loss(mass, form):
+        traj = dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=100, save_every=10,
+                               params={**p, "m": mass}, policy=feedback, policy_params=jnp.array([2.0, 0.5]),
+                               form=form)
+        return jnp.sum(traj.q ** 2) + jnp.sum(traj.qd[:, -1])
+
+    g_auto = jax.jit(jax.grad(lambda m: loss(m, "auto")))(1.3)
+    g_engine = jax.jit(jax.grad(lambda m: loss(m, "engine")))(1.3)
+    np.testing.assert_allclose(g_auto, g_engine, rtol=1e-11)
+    batch = {"m": jnp.array([1.0, 2.0]), "l": jnp.array([0.5, 0.7]), "c": jnp.array([0.1, 0.3])}
+    runs = [dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=100, params=batch, batch_params=True, form=f)
+            for f in ("auto", "engine")]
+    np.testing.assert_allclose(runs[0].q, runs[1].q, rtol=0, atol=1e-12)
+
+
+def test_simulate_bad_form(phantom):
+    q0 = jnp.zeros(3)
+    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, trigonometric, got 'fast'"):
+        dynamo.simulate(phantom, q0, q0, dt=1e-3, steps=10, form="fast")
+    # the particle's V = −x⁴ is not of degree ≤ 2: the trigonometric form refuses it, auto falls back
+    with pytest.raises(InputError, match="form 'trigonometric' does not apply to 'runaway'"):
+        dynamo.simulate(_runaway(), jnp.zeros(1), jnp.zeros(1), dt=1e-3, steps=10, form="trigonometric")
+    assert dynamo._simulate._simulation_form(_runaway(), "auto", False) == "engine"

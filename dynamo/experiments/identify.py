@@ -45,7 +45,8 @@ import numpy as np
 from dynamo import _identify as ident
 from dynamo import systems
 from dynamo._core import engine
-from dynamo._simulate import simulate
+from dynamo import fast
+from dynamo._simulate import _simulation_form, simulate
 from dynamo.errors import ConfigError
 from dynamo.experiments._config import Field, validate
 
@@ -217,24 +218,37 @@ def _heldout_coefficients(cfg, key, coeffs, q_mid, omega):
     return _into_box(held, q_mid, half, omega, t_grid)
 
 
-@functools.lru_cache(maxsize=None)
-def _tracking_policy(system, computed_torque):
-    """``policy(t, x, (coeffs, q_mid, omega, kp, kd, params))`` of the data-generating loop.
+def _param_items(params):
+    return tuple(sorted((k, float(v)) for k, v in params.items()))
 
-    One function object per (system, law), so the measured and the held-out rollouts share
-    one compiled scan (everything that differs travels in the policy parameters).
+
+def _tau_function(system, param_items):
+    """One-state inverse dynamics at the plant's parameters, in the form ``simulate`` picks
+    (the trigonometric one where it applies: ~10x cheaper to compile than the engine's)."""
+    params = dict(param_items)
+    return fast.inverse_dynamics_function(system, params, form=_simulation_form(system, "auto", False))
+
+
+@functools.lru_cache(maxsize=None)
+def _tracking_policy(system, computed_torque, param_items):
+    """``policy(t, x, (coeffs, q_mid, omega, kp, kd))`` of the data-generating loop at the
+    plant's parameters ``param_items``.
+
+    One function object per (system, law, parameters), so the measured and the held-out
+    rollouts share one compiled scan (everything that differs travels in the policy
+    parameters).
     """
     n = system.n_dof
+    tau = _tau_function(system, param_items)
 
     def policy(t, x, pp):
-        coeffs, q_mid, omega, kp, kd, params = pp
+        coeffs, q_mid, omega, kp, kd = pp
         qd_, vd_, ad_ = ident.fourier_trajectory(coeffs, q_mid, omega, jnp.reshape(t, (1,)))
         q, v = x[:n], x[n:]
         if computed_torque:
             a = ad_[0] + kp * (qd_[0] - q) + kd * (vd_[0] - v)
-            return engine.inverse_dynamics(system.lagrangian, q, v, a, params, system.force)
-        ff = engine.inverse_dynamics(system.lagrangian, qd_[0], vd_[0], ad_[0], params, system.force)
-        return ff + kp * (qd_[0] - q) + kd * (vd_[0] - v)
+            return tau(q, v, a)
+        return tau(qd_[0], vd_[0], ad_[0]) + kp * (qd_[0] - q) + kd * (vd_[0] - v)
 
     return policy
 
@@ -246,18 +260,17 @@ def _measure(system, cfg, coeffs, q_mid, omega, params):
     kp, kd = jnp.asarray(tr["kp"], float), jnp.asarray(tr["kd"], float)
     fs, sub = ex["sample_rate"], tr["substeps"]
     samples = int(round(ex["duration"] * fs))
-    policy = _tracking_policy(system, tr["law"] == "computed_torque")
+    policy = _tracking_policy(system, tr["law"] == "computed_torque", _param_items(params))
     q0, v0, _ = ident.fourier_trajectory(coeffs, q_mid, omega, jnp.zeros(1))
     return simulate(system, q0[0], v0[0], dt=1.0 / (fs * sub), steps=samples * sub, save_every=sub,
                     params=params, policy=policy, method="rk38",
-                    policy_params=(coeffs, q_mid, jnp.asarray(omega, float), kp, kd, params))
+                    policy_params=(coeffs, q_mid, jnp.asarray(omega, float), kp, kd))
 
 
-@functools.partial(jax.jit, static_argnums=0)
 def _feedforward(system, q, qd, qdd, params):
     """Inverse dynamics along a reference ``(T, n)``, in batches (bounded memory for long T)."""
-    return jax.lax.map(lambda r: engine.inverse_dynamics(system.lagrangian, *r, params, system.force),
-                       (q, qd, qdd), batch_size=2048)
+    tau = _tau_function(system, _param_items(params))
+    return jax.jit(lambda a, b, c: jax.lax.map(lambda r: tau(*r), (a, b, c), batch_size=2048))(q, qd, qdd)
 
 
 def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
@@ -352,9 +365,17 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
     return traj, jnp.asarray(qacc, dtype), info
 
 
-@functools.partial(jax.jit, static_argnums=0)
 def _accelerations(system, q, qd, u, params):
-    """Forward dynamics along a trajectory ``(T, n)`` (compiled: eager vmap is slow)."""
+    """Forward dynamics along a trajectory ``(T, n)``, in the form ``simulate`` picks."""
+    form = _simulation_form(system, "auto", False)
+    if form == "trigonometric":
+        return fast.forward_dynamics(system, q, qd, u, params, form=form)
+    return _engine_accelerations(system, q, qd, u, params)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _engine_accelerations(system, q, qd, u, params):
+    """The engine's forward dynamics along a trajectory (compiled: eager vmap is slow)."""
     return jax.vmap(lambda a, b, c: engine.forward_dynamics(system.lagrangian, a, b, c, params, system.force,
                                                             system.input_map))(q, qd, u)
 

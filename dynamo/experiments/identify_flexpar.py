@@ -34,7 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo import _identify as ident
-from dynamo._simulate import Trajectory, explicit_rk_step
+from dynamo._core.integrators import explicit_rk_step
+from dynamo._simulate import Trajectory
 from dynamo.errors import ConfigError, DynamoError
 from dynamo.experiments import identify as base_kind
 from dynamo.experiments._config import Field, validate
