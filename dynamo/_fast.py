@@ -89,8 +89,10 @@ def _form(model, form: str, qdd_only: bool = False, params=None) -> str:
     if form == "auto":
         if isinstance(model, SerialArm):
             return "aba" if qdd_only else "jacobian"
-        form = _auto_lagrangian_form(model)
         traced = params is _TRACED or (params is not None and not is_concrete_tree(params))
+        if traced and trigpoly.max_grid_samples(_system(model).n_dof) > AUTO_TRIG_TRACED_MAX_SAMPLES:
+            return "linearized"  # decided without finding the plan (the C-arm's takes 5-10 s)
+        form = _auto_lagrangian_form(model)
         if (form == "trigonometric" and traced
                 and trig_plan(model).n_terms > AUTO_TRIG_TRACED_MAX_TERMS):
             # traced parameters put the grid sampling in the differentiated graph: cheap for
@@ -145,6 +147,9 @@ AUTO_TRIG_MAX_SAMPLES = trigpoly.max_grid_samples(6)
 #: with traced parameters (``jax.grad`` with respect to them) ``auto`` keeps the
 #: trigonometric form only for plans of at most this many terms.
 AUTO_TRIG_TRACED_MAX_TERMS = 64
+#: ... and only where its grid, sampled in the graph, is no larger than that of 4 angles
+#: (the C-arm's 6 angles: 3.4e5 samples).
+AUTO_TRIG_TRACED_MAX_SAMPLES = trigpoly.max_grid_samples(4)
 
 
 @functools.lru_cache(maxsize=32)
@@ -174,6 +179,22 @@ def _trig_coefficients_cached(model, dtype_name, items):
         coef = trigpoly.coefficients(tp, s.lagrangian, p)
         trigpoly.check(tp, s.lagrangian, p, coef=coef, name=repr(s.name))  # at these parameters too
         return coef.astype(dtype_name)
+
+
+def _with_concrete_coefficients(model, form, p, raw):
+    """``p`` (checked parameters, possibly tracers of constants under a caller's ``jit``)
+    with the trigonometric coefficients computed from ``raw`` — the caller's parameters as
+    given (``None``: the published ones) — when those are concrete scalars: once per value,
+    cached, a constant of the graph. Otherwise ``p`` unchanged (:func:`_prepare` then adds
+    them in the graph)."""
+    if form != "trigonometric" or _TRIG_KEY in p:
+        return p
+    raw = dict(_system(model).params) if raw is None else dict(raw)
+    if not is_concrete_tree(raw) or any(np.ndim(v) for v in raw.values()):
+        return p
+    dtype = jnp.result_type(*jax.tree_util.tree_leaves(p))
+    items = tuple(sorted((k, float(raw[k])) for k in p))
+    return dict(p, **{_TRIG_KEY: _trig_coefficients_cached(model, jnp.dtype(dtype).name, items)})
 
 
 def _prepare(model, form, p):

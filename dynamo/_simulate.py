@@ -166,6 +166,7 @@ def simulate(
         raise InputError(f"dt must be a positive finite time step in s, got {dt!r}")
     if method not in TABLEAUS:
         raise InputError(f"method must be one of {', '.join(TABLEAUS)}, got {method!r}")
+    params_in = params
     params = system.check_params(params) if batch_params else system._params(params)
     batch_states = q0.ndim == 2
     if batch_params:
@@ -176,13 +177,14 @@ def simulate(
         if batch_states and q0.shape[0] != size:
             raise InputError(f"state batch {q0.shape[0]} and parameter batch {size} differ")
     dtype = q0.dtype
-    traced = batch_params or not is_concrete_tree(params)
+    # the caller's values decide (check_params makes tracers of constants under a jit)
+    traced = batch_params or not is_concrete_tree(system.params if params_in is None else params_in)
     form = _simulation_form(system, form, traced)
     if policy is not None:
         _check_policy(system, policy, policy_params, dtype)
     params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
-    if not traced:
-        params = _fast._prepare(system, form, params)  # concrete: computed once and cached
+    if not traced:  # concrete: the coefficients are computed once, cached, and constants
+        params = _fast._with_concrete_coefficients(system, form, params, params_in)
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
 

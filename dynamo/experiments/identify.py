@@ -222,11 +222,17 @@ def _param_items(params):
     return tuple(sorted((k, float(v)) for k, v in params.items()))
 
 
-def _tau_function(system, param_items):
-    """One-state inverse dynamics at the plant's parameters, in the form ``simulate`` picks
-    (the trigonometric one where it applies: ~10x cheaper to compile than the engine's)."""
-    params = dict(param_items)
-    return fast.inverse_dynamics_function(system, params, form=_simulation_form(system, "auto", False))
+def _form(system, cheap: bool) -> str:
+    """The form ``simulate`` picks (the trigonometric one where it applies: the PHANToM's
+    compiles ~10x faster than the engine's). ``cheap``: only where its plan is small (not
+    the C-arm's 378 terms, whose bias compiles slower than the engine's) — for programs
+    run once along a trajectory, where compile time dominates."""
+    return _simulation_form(system, "auto", traced=cheap)
+
+
+def _tau_function(system, param_items, cheap: bool = False):
+    """One-state inverse dynamics at the plant's parameters (:func:`_form`)."""
+    return fast.inverse_dynamics_function(system, dict(param_items), form=_form(system, cheap))
 
 
 @functools.lru_cache(maxsize=None)
@@ -269,8 +275,13 @@ def _measure(system, cfg, coeffs, q_mid, omega, params):
 
 def _feedforward(system, q, qd, qdd, params):
     """Inverse dynamics along a reference ``(T, n)``, in batches (bounded memory for long T)."""
-    tau = _tau_function(system, _param_items(params))
-    return jax.jit(lambda a, b, c: jax.lax.map(lambda r: tau(*r), (a, b, c), batch_size=2048))(q, qd, qdd)
+    return _feedforward_fn(system, _param_items(params))(q, qd, qdd)
+
+
+@functools.lru_cache(maxsize=None)
+def _feedforward_fn(system, param_items):
+    tau = _tau_function(system, param_items, cheap=True)
+    return jax.jit(lambda a, b, c: jax.lax.map(lambda r: tau(*r), (a, b, c), batch_size=2048))
 
 
 def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
@@ -367,7 +378,7 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
 
 def _accelerations(system, q, qd, u, params):
     """Forward dynamics along a trajectory ``(T, n)``, in the form ``simulate`` picks."""
-    form = _simulation_form(system, "auto", False)
+    form = _form(system, cheap=True)
     if form == "trigonometric":
         return fast.forward_dynamics(system, q, qd, u, params, form=form)
     return _engine_accelerations(system, q, qd, u, params)
@@ -380,16 +391,29 @@ def _engine_accelerations(system, q, qd, u, params):
                                                             system.input_map))(q, qd, u)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+# The parameters enter these compiled programs as static (name, value) pairs, not as
+# arguments: concrete parameters let the regressor take its trigonometric form with the
+# coefficients' affine map computed once (dynamo.identify.regressor), ~10x cheaper to
+# compile than the engine's Hessian. They are the plant's, fixed for a whole run.
+
 def _regressor(system, q, qd, qdd, params):
-    """:func:`dynamo.identify.stacked_regressor`, compiled once per system and shape."""
-    return ident.stacked_regressor(system, q, qd, qdd, params)
+    """:func:`dynamo.identify.stacked_regressor`, compiled once per system, parameters and shape."""
+    return _regressor_jit(system, _param_items(params), q, qd, qdd)
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _regressor_jit(system, param_items, q, qd, qdd):
+    return ident.stacked_regressor(system, q, qd, qdd, dict(param_items))
+
+
 def _equations(system, q, qd, qdd, u, params):
-    """:func:`dynamo.identify.stacked_equations`, compiled once per system and shape."""
-    return ident.stacked_equations(system, q, qd, qdd, u, params)
+    """:func:`dynamo.identify.stacked_equations`, compiled once per system, parameters and shape."""
+    return _equations_jit(system, _param_items(params), q, qd, qdd, u)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _equations_jit(system, param_items, q, qd, qdd, u):
+    return ident.stacked_equations(system, q, qd, qdd, u, dict(param_items))
 
 
 def _row_scale(rhs_rows, terms):
@@ -399,8 +423,14 @@ def _row_scale(rhs_rows, terms):
     return jnp.where(rms > 0, rms, jnp.max(terms, axis=-1))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _sweep(system, half_window, order, q, u, heldout, levels, keys, position_std, dt, params, idx, beta_true):
+    return _sweep_jit(system, half_window, order, _param_items(params), q, u, heldout, levels, keys,
+                      position_std, dt, idx, beta_true)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _sweep_jit(system, half_window, order, param_items, q, u, heldout, levels, keys, position_std, dt, idx,
+               beta_true):
     """OLS and WLS base-parameter estimates for every (level, key): one vmapped batch.
 
     On the identification equations ``P Y β = P B u`` (:func:`dynamo.identify.equations`;
@@ -411,6 +441,7 @@ def _sweep(system, half_window, order, q, u, heldout, levels, keys, position_std
     the parameter carries. A parameter with a share far below the noise level cannot be
     estimated to a small relative error from any amount of such data. The held-out error
     is over the rows with a measured (nonzero) right side."""
+    params = dict(param_items)
     r = beta_true.shape[0]
     Y_true_h, tau_h = ident.stacked_equations(system, *heldout, params)
     Y_true_h = Y_true_h[:, idx]
