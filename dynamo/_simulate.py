@@ -25,6 +25,11 @@ __all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_dri
 #: The ``form`` of :func:`simulate`'s q̈ (see :mod:`dynamo.fast`): ``"engine"`` (Hessian of L,
 #: the straightforward path), ``"linearized"``, ``"trigonometric"``, or ``"auto"``.
 SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric")
+#: ``auto`` takes the trigonometric form only for plans of at most this many terms: its
+#: compile time grows with them. The C-arm has 378; the 6-DOF reference arm's Lagrangian
+#: (benchmarks/models/arm6.xml) has 971, and its 20-step rollout of 4 states took 34 s on
+#: the first call in that form against 5.8 s by the engine (2-core CPU, after a 9.6 s plan).
+SIMULATE_AUTO_TRIG_MAX_TERMS = 400
 
 
 class Trajectory(NamedTuple):
@@ -145,7 +150,8 @@ def simulate(
       form: how q̈ is computed, one of ``SIMULATE_FORMS``. ``"auto"`` (default) takes the
         trigonometric form of :mod:`dynamo.fast` where it applies (natural Lagrangians of
         rigid bodies: the PHANToM, the C-arm; with traced or batched parameters only for
-        plans of at most 64 terms) and the ``"engine"`` elsewhere; every form gives the
+        plans of at most 64 terms; at most ``SIMULATE_AUTO_TRIG_MAX_TERMS`` otherwise) and
+        the ``"engine"`` elsewhere; every form gives the
         engine's q̈ to ~1e-12 in float64 (tested), the trigonometric one compiles and runs
         far faster (PHANToM tracking rollout of 16000 RK steps: ~6 s against ~60 s on 2
         CPU cores, first call).
@@ -232,7 +238,9 @@ def _simulation_form(system: System, form: str, traced: bool) -> str:
         raise InputError(f"form must be one of {', '.join(SIMULATE_FORMS)}, got {form!r}")
     if form == "auto":
         auto = _fast._form(system, "auto", qdd_only=True, params=_fast._TRACED if traced else None)
-        return auto if auto == "trigonometric" else "engine"
+        if auto == "trigonometric" and _fast.trig_plan(system).n_terms <= SIMULATE_AUTO_TRIG_MAX_TERMS:
+            return auto
+        return "engine"
     if form == "trigonometric":
         _fast.trig_plan(system)  # InputError when the form does not apply
     return form

@@ -135,7 +135,7 @@ def rollouts(arm6):
 
 def test_rollout_engine_is_simulate(arm6, rollouts):
     q0, qd0, ref = rollouts
-    tr = dynamo.simulate(arm6.system, q0, qd0, dt=1e-3, steps=20)
+    tr = dynamo.simulate(arm6.system, q0, qd0, dt=1e-3, steps=20, form="engine")
     assert _rel(ref[0], tr.q[:, -1]) <= REL and _rel(ref[1], tr.qd[:, -1]) <= REL
     assert _rel(jnp.swapaxes(ref[2], 0, 1), tr.q[:, 1:]) <= REL
 

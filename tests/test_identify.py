@@ -222,3 +222,33 @@ def test_simulation_error_fit_from_positions_only():
     theta, v0, hist = fit(theta0, jnp.zeros((W, 1)))
     np.testing.assert_allclose(jnp.exp(theta), [1.3, 0.35], rtol=2e-2)
     assert float(hist[-1]) < 1e-3 * float(hist[0])
+
+
+def test_regressor_paths_match_the_closed_form():
+    """A damped pendulum with π = (m, c): Y = [l² q̈ + g l sin q, q̇] by hand. The
+    regressor's trigonometric path with concrete parameters (affine coefficient map, and
+    the passive force's column), its path with traced parameters (under jit) and the
+    engine's (a Lagrangian with a q⁴ term, which the trigonometric form refuses) all give it."""
+    from dynamo import System
+    from dynamo.systems import IdentificationSpec
+
+    l, g = 0.7, 9.81
+    spec = IdentificationSpec.from_names(("m", "c"))
+    L = lambda q, qd, p: 0.5 * p["m"] * p["l"] ** 2 * qd[0] ** 2 + p["m"] * g * p["l"] * jnp.cos(q[0])  # noqa: E731
+    pend = System("pendulum_regressor", ("phi",), L, {"m": 1.3, "l": l, "c": 0.2},
+                  force=lambda q, qd, p: -p["c"] * qd, identification=spec)
+    # the same pendulum with a quartic spring k q⁴ (k not in π): the trigonometric form
+    # refuses V of degree 4, so its regressor takes the engine path; the spring adds only
+    # τ₀ = 4 k q³, so Y is the same
+    quartic = System("pendulum_quartic", ("phi",), lambda q, qd, p: L(q, qd, p) - p["k"] * q[0] ** 4,
+                     {"m": 1.3, "l": l, "c": 0.2, "k": 0.05}, force=lambda q, qd, p: -p["c"] * qd,
+                     identification=spec)
+    rng = np.random.default_rng(3)
+    q, qd, qdd = (jnp.asarray(rng.uniform(-1.5, 1.5, (20, 1))) for _ in range(3))
+    expected = np.stack([l**2 * qdd[:, 0] + g * l * np.sin(q[:, 0]), qd[:, 0]], axis=1)
+    concrete = identify.stacked_regressor(pend, q, qd, qdd)
+    traced = jax.jit(lambda p: identify.stacked_regressor(pend, q, qd, qdd, p))(dict(pend.params))
+    engine_path = identify.stacked_regressor(quartic, q, qd, qdd)
+    assert dynamo._identify._regressor_form(quartic) == "engine"
+    for Y in (concrete, traced, engine_path):
+        np.testing.assert_allclose(np.asarray(Y), expected, rtol=1e-13, atol=1e-13)
