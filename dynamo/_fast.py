@@ -203,15 +203,11 @@ def _prepare(model, form, p):
     traced ones: in the graph, differentiably."""
     if form != "trigonometric" or _TRIG_KEY in p:
         return p
-    tp = trig_plan(model)
-    leaves = list(p.values())
-    if is_concrete_tree(leaves):
-        dtype = jnp.result_type(*leaves)
-        items = tuple(sorted((k, float(v)) for k, v in p.items()))
-        coef = _trig_coefficients_cached(model, jnp.dtype(dtype).name, items)
-    else:
-        coef = trigpoly.coefficients(tp, _system(model).lagrangian, p)
-    return dict(p, **{_TRIG_KEY: coef})
+    if is_concrete_tree(p):
+        out = _with_concrete_coefficients(model, form, p, p)
+        if _TRIG_KEY in out:
+            return out
+    return dict(p, **{_TRIG_KEY: trigpoly.coefficients(trig_plan(model), _system(model).lagrangian, p)})
 
 
 # ---------------------------------------------------------------------------
