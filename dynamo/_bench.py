@@ -15,7 +15,9 @@ Implementations (``impl``) and their ``variant``:
                split over every device (``devices="all"``; ``dynamo bench`` makes one CPU device
                per core), measured where there are several; ``trigonometric`` and
                ``trigonometric_batch_last`` (Lagrangian systems: M and V interpolated exactly
-               as trigonometric polynomials, see :mod:`dynamo._core.trigpoly`);
+               as trigonometric polynomials, see :mod:`dynamo._core.trigpoly`, every term
+               written out), ``trigonometric_compact`` and ``trigonometric_compact_batch_last``
+               (the same sums as a few dense products: a program of fixed size);
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
   mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only);
@@ -56,7 +58,8 @@ METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per
            "forward_dynamics_states_per_s", "rollout_steps_per_s", "grad_rollout_s",
            "grad_rollout_peak_bytes")
 VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last", "aba_sharded",
-            "aba_batch_last_sharded", "trigonometric", "trigonometric_batch_last")
+            "aba_batch_last_sharded", "trigonometric", "trigonometric_batch_last", "trigonometric_compact",
+            "trigonometric_compact_batch_last")
 PIPELINES = ("mass_matrix", "bias", "coriolis", "forward_dynamics", "rollout", "grad")
 REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value",
                  "versions", "date")
@@ -258,7 +261,9 @@ def _dynamo_variants(name, model):
                 ("aba_batch_last_sharded", "aba", "batch_last")]
     return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first"),
             ("trigonometric", "trigonometric", "batch_first"),
-            ("trigonometric_batch_last", "trigonometric", "batch_last")]
+            ("trigonometric_batch_last", "trigonometric", "batch_last"),
+            ("trigonometric_compact", "trigonometric_compact", "batch_first"),
+            ("trigonometric_compact_batch_last", "trigonometric_compact", "batch_last")]
 
 
 def _on_devices(fn, params, *args):
@@ -292,7 +297,7 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         if rec.variants and variant not in rec.variants:
             continue
         p = p_published
-        if form == "trigonometric":
+        if form in _fast.TRIG_FORMS:
             # one-time setup, outside the timed pipelines: the plan (the structure of M and V,
             # found and checked once per system) and the coefficients at these parameters
             t0 = time.perf_counter()

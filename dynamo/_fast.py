@@ -21,7 +21,13 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
     interpolated exactly, once per parameter set; M, the bias and G are then sums of a few
     trigonometric terms, without autodiff (:mod:`dynamo._core.trigpoly`). Whether the form
     applies is checked when it is first used (an ``InputError`` says so otherwise), and the
-    coefficients are a differentiable function of the parameters.
+    coefficients are a differentiable function of the parameters. Every term is written
+    out: the fastest program, whose size and compile time grow with the number of terms.
+``"trigonometric_compact"``
+    the same plan and coefficients, the same sums evaluated as a few dense products over
+    a feature vector (:func:`dynamo._core.trigpoly.dynamics` with ``compact=True``): a
+    program of fixed size. For the C-arm's 378 terms it compiles 3–5× faster and runs
+    2.5–7× slower than ``"trigonometric"`` (still 5× faster than ``"linearized"``).
 ``"aba"``
     rigid-body chains only, q̈ only (forward dynamics and rollouts; no M or bias): the
     articulated-body algorithm, O(n), unrolled over the links, no factorization
@@ -29,11 +35,12 @@ Every function takes a ``model``: a :class:`~dynamo.systems.System` (any Lagrang
 ``"auto"`` (default)
     for a ``SerialArm``: ``"aba"`` for q̈ and rollouts, ``"jacobian"`` for M and the bias
     (the fastest of each on the 2-core CPU, ``benchmarks/results/cpu-2026-12-18``); for
-    another system ``"trigonometric"`` where it applies (the PHANToM, the C-arm: tried
-    once per system, for up to 6 angles), else ``"linearized"`` (the continuum robots,
-    the flexible-joint manipulator). The trigonometric form is 3–120× faster than the
-    linearized one there and its programs compile faster (the PHANToM's in < 1 s instead
-    of 6–17 s), after a one-time plan of 2–6 s per system.
+    another system ``"trigonometric"`` where it applies (the PHANToM; tried once per
+    system, for up to 6 angles) — ``"trigonometric_compact"`` for plans of more than
+    :data:`AUTO_TRIG_COMPACT_ABOVE_TERMS` terms (the C-arm) —, else ``"linearized"`` (the
+    continuum robots, the flexible-joint manipulator). The trigonometric forms are 5–120×
+    faster than the linearized one there and their programs compile faster (the
+    PHANToM's in < 1 s instead of 6–17 s), after a one-time plan of 2–10 s per system.
 
 ``layout`` says where the batch axis is: ``"batch_first"`` (``q (B, n)``, vmapped, like
 the rest of dynamo) or ``"batch_last"`` (``q (n, B)``: structure of arrays; the
@@ -66,8 +73,9 @@ Array = jax.Array
 __all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "inverse_dynamics", "inverse_dynamics_function",
            "forward_dynamics", "rollout"]
 
-FORMS = ("auto", "engine", "linearized", "jacobian", "aba", "trigonometric")
-_NATIVE_BATCH_LAST = ("jacobian", "aba", "trigonometric")  # elementwise over trailing batch axes
+FORMS = ("auto", "engine", "linearized", "jacobian", "aba", "trigonometric", "trigonometric_compact")
+TRIG_FORMS = ("trigonometric", "trigonometric_compact")  # one plan and coefficients, two programs
+_NATIVE_BATCH_LAST = ("jacobian", "aba") + TRIG_FORMS  # elementwise over trailing batch axes
 _TRIG_KEY = "__trigonometric_coefficients__"
 LAYOUTS = ("batch_first", "batch_last")
 
@@ -98,6 +106,8 @@ def _form(model, form: str, qdd_only: bool = False, params=None) -> str:
             # traced parameters put the grid sampling in the differentiated graph: cheap for
             # the PHANToM's 10 terms, over a minute of reverse-mode compile for the C-arm's 378
             return "linearized"
+        if form == "trigonometric" and trig_plan(model).n_terms > AUTO_TRIG_COMPACT_ABOVE_TERMS:
+            return "trigonometric_compact"
         return form
     if form in ("jacobian", "aba") and not isinstance(model, SerialArm):
         raise InputError(f"form {form!r} needs a rigid-body chain (SerialArm); "
@@ -150,6 +160,10 @@ AUTO_TRIG_TRACED_MAX_TERMS = 64
 #: ... and only where its grid, sampled in the graph, is no larger than that of 4 angles
 #: (the C-arm's 6 angles: 3.4e5 samples).
 AUTO_TRIG_TRACED_MAX_SAMPLES = trigpoly.max_grid_samples(4)
+#: ``auto`` evaluates plans of more terms than this in the compact program
+#: (``"trigonometric_compact"``): the C-arm's 378 terms written out compile for 4-10 s on
+#: the 2-core CPU, the compact program in 1-3 s (it runs 2.5-7x slower).
+AUTO_TRIG_COMPACT_ABOVE_TERMS = 64
 
 
 @functools.lru_cache(maxsize=32)
@@ -187,7 +201,7 @@ def _with_concrete_coefficients(model, form, p, raw):
     given (``None``: the published ones) — when those are concrete scalars: once per value,
     cached, a constant of the graph. Otherwise ``p`` unchanged (:func:`_prepare` then adds
     them in the graph)."""
-    if form != "trigonometric" or _TRIG_KEY in p:
+    if form not in TRIG_FORMS or _TRIG_KEY in p:
         return p
     raw = dict(_system(model).params) if raw is None else dict(raw)
     if not is_concrete_tree(raw) or any(np.ndim(v) for v in raw.values()):
@@ -201,7 +215,7 @@ def _prepare(model, form, p):
     """Add the trigonometric form's coefficients to the parameter dict (no-op otherwise, or
     when already there). Concrete parameters: computed once per value and checked;
     traced ones: in the graph, differentiably."""
-    if form != "trigonometric" or _TRIG_KEY in p:
+    if form not in TRIG_FORMS or _TRIG_KEY in p:
         return p
     if is_concrete_tree(p):
         out = _with_concrete_coefficients(model, form, p, p)
@@ -221,8 +235,8 @@ def _M_b(model, form, q, qd, p):
     if form == "jacobian":
         mass, com, inertia, gravity = inertial_arrays(model.n_dof, p, q.dtype)
         return fastdyn.rigid_body_dynamics(lambda q_: frames(model, q_), q, qd, mass, com, inertia, gravity)
-    if form == "trigonometric":
-        return trigpoly.dynamics(trig_plan(model), p[_TRIG_KEY], q, qd)
+    if form in TRIG_FORMS:
+        return trigpoly.dynamics(trig_plan(model), p[_TRIG_KEY], q, qd, compact=form == "trigonometric_compact")
     L = _system(model).lagrangian
     if form == "linearized":
         return fastdyn.lagrangian_dynamics(L, q, qd, p)

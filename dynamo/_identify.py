@@ -127,7 +127,7 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
     spec = _spec(system)
     form = _regressor_form(system)
     raw = system.params if raw is None else raw
-    if form == "trigonometric" and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
+    if form in _fast.TRIG_FORMS and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
         dtype = jnp.result_type(q)
         c0, K = _coefficient_map(system, tuple(sorted((k, float(v)) for k, v in raw.items())))
         p = {k: jnp.asarray(v, dtype) for k, v in params.items()}

@@ -23,8 +23,9 @@ Policy = Callable[[Array, Array, Any], Array]
 __all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS", "SIMULATE_FORMS"]
 
 #: The ``form`` of :func:`simulate`'s q̈ (see :mod:`dynamo.fast`): ``"engine"`` (Hessian of L,
-#: the straightforward path), ``"linearized"``, ``"trigonometric"``, or ``"auto"``.
-SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric")
+#: the straightforward path), ``"linearized"``, ``"trigonometric"``,
+#: ``"trigonometric_compact"``, or ``"auto"``.
+SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric", "trigonometric_compact")
 #: ``auto`` takes the trigonometric form only for plans of at most this many terms: its
 #: compile time grows with them. The C-arm has 378; the 6-DOF reference arm's Lagrangian
 #: (benchmarks/models/arm6.xml) has 971, and its 20-step rollout of 4 states took 34 s on
@@ -238,10 +239,10 @@ def _simulation_form(system: System, form: str, traced: bool) -> str:
         raise InputError(f"form must be one of {', '.join(SIMULATE_FORMS)}, got {form!r}")
     if form == "auto":
         auto = _fast._form(system, "auto", qdd_only=True, params=_fast._TRACED if traced else None)
-        if auto == "trigonometric" and _fast.trig_plan(system).n_terms <= SIMULATE_AUTO_TRIG_MAX_TERMS:
+        if auto in _fast.TRIG_FORMS and _fast.trig_plan(system).n_terms <= SIMULATE_AUTO_TRIG_MAX_TERMS:
             return auto
         return "engine"
-    if form == "trigonometric":
+    if form in _fast.TRIG_FORMS:
         _fast.trig_plan(system)  # InputError when the form does not apply
     return form
 

@@ -69,8 +69,9 @@ def _parser() -> argparse.ArgumentParser:
                                                       "forward_dynamics,rollout,grad (default: all)")
     b.add_argument("--variants", default=None, help="dynamo variants to run: engine, linearized, jacobian, "
                                                      "jacobian_batch_last, aba, aba_batch_last, "
-                                                     "aba_sharded, aba_batch_last_sharded "
-                                                     "(default: all that apply)")
+                                                     "aba_sharded, aba_batch_last_sharded, trigonometric, "
+                                                     "trigonometric_batch_last, trigonometric_compact, "
+                                                     "trigonometric_compact_batch_last (default: all that apply)")
     b.add_argument("--jsonl", default=None, metavar="FILE", help="also append each record to FILE as measured")
     b.add_argument("--batches", default=None, help="comma-separated batch sizes (default: 1,16,256,1024)")
     b.add_argument("--dtypes", default=None, help="float32 and/or float64 (default: float64)")

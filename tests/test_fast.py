@@ -102,10 +102,11 @@ def test_inverse_dynamics_every_form():
         n = s.n_dof
         q, qd, qdd = (jnp.asarray(rng.uniform(-1, 1, (B, n))) for _ in range(3))
         ref = jax.vmap(s.inverse_dynamics)(q, qd, qdd)
-        for form in ("auto", "engine", "linearized", "trigonometric"):
+        for form in ("auto", "engine", "linearized", "trigonometric", "trigonometric_compact"):
             assert _rel(fast.inverse_dynamics(s, q, qd, qdd, form=form), ref) <= REL, (s.name, form)
-        got = fast.inverse_dynamics(s, q.T, qd.T, qdd.T, form="trigonometric", layout="batch_last")
-        assert got.shape == (n, B) and _rel(got.T, ref) <= REL
+        for form in fast.TRIG_FORMS:
+            got = fast.inverse_dynamics(s, q.T, qd.T, qdd.T, form=form, layout="batch_last")
+            assert got.shape == (n, B) and _rel(got.T, ref) <= REL, (s.name, form)
         tau = jax.jit(fast.inverse_dynamics_function(s))
         assert _rel(tau(q[0], qd[0], qdd[0]), ref[0]) <= REL
         back = fast.forward_dynamics(s, q, qd, ref, form="engine")

@@ -164,10 +164,10 @@ def phantom_forms(phantom):
     run = lambda form: dynamo.simulate(phantom, q0, qd0, dt=1e-3, steps=300, save_every=10,  # noqa: E731
                                        policy=_drive, policy_params=2.0, form=form)
     # (linearized is checked against the engine in test_fast; auto is trigonometric here)
-    return {form: run(form) for form in ("engine", "auto", "trigonometric")}
+    return {form: run(form) for form in ("engine", "auto", "trigonometric", "trigonometric_compact")}
 
 
-@pytest.mark.parametrize("form", ["auto", "trigonometric"])
+@pytest.mark.parametrize("form", ["auto", "trigonometric", "trigonometric_compact"])
 def test_simulate_forms_match_the_engine(phantom_forms, form):
     """Every form rolls out the engine's trajectory (300 RK4 steps under a policy) to 1e-12."""
     ref, got = phantom_forms["engine"], phantom_forms[form]
@@ -199,7 +199,7 @@ def test_simulate_auto_gradient_and_parameter_batch_match_the_engine():
 
 def test_simulate_bad_form(phantom):
     q0 = jnp.zeros(3)
-    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, trigonometric, got 'fast'"):
+    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, trigonometric, trigonometric_compact, got 'fast'"):
         dynamo.simulate(phantom, q0, q0, dt=1e-3, steps=10, form="fast")
     # the particle's V = −x⁴ is not of degree ≤ 2: the trigonometric form refuses it, auto falls back
     with pytest.raises(InputError, match="form 'trigonometric' does not apply to 'runaway'"):

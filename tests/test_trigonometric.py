@@ -1,4 +1,5 @@
-"""dynamo.fast form="trigonometric" (dynamo._core.trigpoly) against the engine path, float64.
+"""dynamo.fast forms "trigonometric" and "trigonometric_compact" (dynamo._core.trigpoly)
+against the engine path, float64.
 
 The form interpolates M and V of the Lagrangian exactly on a small tensor grid; M, bias, q̈,
 rollouts and parameter gradients must equal the straightforward engine path (autodiff
@@ -37,18 +38,20 @@ def case(request):
     return s, q, qd, u, M, b, qdd
 
 
-def test_dynamics_and_qdd_match_engine_both_layouts(case):
+@pytest.mark.parametrize("form", fast.TRIG_FORMS)
+def test_dynamics_and_qdd_match_engine_both_layouts(case, form):
+    """Both evaluations of the plan (every term written out; compact dense products)."""
     s, q, qd, u, M, b, qdd = case
-    M1, b1 = fast.dynamics(s, q, qd, form="trigonometric")
+    M1, b1 = fast.dynamics(s, q, qd, form=form)
     assert _rel(M1, M) <= REL and _rel(b1, b) <= REL
-    assert _rel(fast.forward_dynamics(s, q, qd, u, form="trigonometric"), qdd) <= REL
-    M2, b2 = fast.dynamics(s, q.T, qd.T, form="trigonometric", layout="batch_last")
+    assert _rel(fast.forward_dynamics(s, q, qd, u, form=form), qdd) <= REL
+    M2, b2 = fast.dynamics(s, q.T, qd.T, form=form, layout="batch_last")
     assert M2.shape == (s.n_dof, s.n_dof, B)
     assert _rel(jnp.moveaxis(M2, -1, 0), M) <= REL and _rel(b2.T, b) <= REL
-    qdd2 = fast.forward_dynamics(s, q.T, qd.T, u.T, form="trigonometric", layout="batch_last")
+    qdd2 = fast.forward_dynamics(s, q.T, qd.T, u.T, form=form, layout="batch_last")
     assert _rel(qdd2.T, qdd) <= REL
     # one state
-    M3, b3 = fast.dynamics(s, q[0], qd[0], form="trigonometric")
+    M3, b3 = fast.dynamics(s, q[0], qd[0], form=form)
     assert _rel(M3, M[0]) <= REL and _rel(b3, b[0]) <= REL
 
 
@@ -127,17 +130,19 @@ def test_prismatic_coordinate_gets_the_polynomial_basis():
     rng = np.random.default_rng(6)
     q = jnp.asarray(rng.uniform(-3, 3, (B, 2)))  # x well outside the nodes (±0.5 m)
     qd = jnp.asarray(rng.uniform(-2, 2, (B, 2)))
-    M, b = fast.dynamics(s, q, qd, form="trigonometric")
     Me, be = fast.dynamics(s, q, qd, form="engine")
-    assert _rel(M, Me) <= REL and _rel(b, be) <= REL
+    for form in fast.TRIG_FORMS:  # the compact form's derivatives of x and x² too
+        M, b = fast.dynamics(s, q, qd, form=form)
+        assert _rel(M, Me) <= REL and _rel(b, be) <= REL, form
 
 
-def test_float32_inputs():
+@pytest.mark.parametrize("form", fast.TRIG_FORMS)
+def test_float32_inputs(form):
     s = systems.load("phantom")
     q, qd = (np.random.default_rng(7).uniform(-2, 2, (B, 3)) for _ in range(2))
-    M, b = fast.dynamics(s, q.astype(np.float32), qd.astype(np.float32), form="trigonometric")
+    M, b = fast.dynamics(s, q.astype(np.float32), qd.astype(np.float32), form=form)
     Me, be = fast.dynamics(s, q, qd, form="engine")
-    assert M.dtype == jnp.float32
+    assert M.dtype == jnp.float32 and b.dtype == jnp.float32
     assert _rel(M, Me) <= 1e-5 and _rel(b, be) <= 1e-5
 
 
@@ -153,12 +158,14 @@ def test_refused_where_it_does_not_apply():
 
 
 def test_auto_picks_trigonometric_where_it_applies():
-    """``auto`` for a Lagrangian system: the trigonometric form where its plan applies, else
-    linearized (a refused plan, or more coordinates than the plan may sample); with traced
-    parameters, linearized for a plan as large as the C-arm's. auto's q̈ is the engine's."""
+    """``auto`` for a Lagrangian system: the trigonometric form where its plan applies (its
+    compact program for a plan as large as the C-arm's), else linearized (a refused plan, or
+    more coordinates than the plan may sample); with traced parameters, linearized for a
+    plan as large as the C-arm's. auto's q̈ is the engine's."""
     phantom, carm, continuum, flexpar = (systems.load(n) for n in ("phantom", "carm", "continuum", "flexpar"))
     assert _fast._form(phantom, "auto", qdd_only=True) == "trigonometric"
-    assert _fast._form(carm, "auto") == "trigonometric"
+    assert trig_plan(carm).n_terms > _fast.AUTO_TRIG_COMPACT_ABOVE_TERMS >= trig_plan(phantom).n_terms
+    assert _fast._form(carm, "auto") == "trigonometric_compact"
     assert _fast._form(continuum, "auto") == "linearized"  # its plan is refused
     assert _fast._form(flexpar, "auto") == "linearized"  # 8 coordinates: 5⁸ · 37 samples, not tried
     assert _fast._form(carm, "auto", params=_fast._TRACED) == "linearized"

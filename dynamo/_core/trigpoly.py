@@ -423,8 +423,131 @@ def _tie(coef, *state):
     return jax.lax.optimization_barrier((coef,) + state)
 
 
-def mass_matrix(tp: TrigPlan, coef: Array, q: Array) -> Array:
-    """M(q) ``(n, n, *b)`` from the coefficients; ``q (n, *b)``."""
+
+# ---------------------------------------------------------------------------
+# Compact evaluation: the same sums as a few dense products over a feature vector
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class _CompactTables:
+    """Static index tables of the compact evaluation (numpy, built once per plan).
+
+    ``features (F, n)``: the products of basis functions needed, first the ``F_t`` that carry
+    a coefficient, then the others that are first derivatives of those;
+    ``mass_terms (E, F_t)``/``potential_terms (F_t,)``: the term of M's upper entry e (of V)
+    on each feature (``n_terms``: none, a zero coefficient);
+    ``derivative (F_t, n)``, ``derivative_factor (F_t, n)``:
+    ``∂φ_f/∂q_k = factor · φ_derivative`` (index F: the zero feature);
+    ``square (n, n)``: the upper entry of M_ij; ``pair_weight (E,)``: 1 on the diagonal, 2 off it."""
+
+    features: np.ndarray
+    mass_terms: np.ndarray
+    potential_terms: np.ndarray
+    derivative: np.ndarray
+    derivative_factor: np.ndarray
+    square: np.ndarray
+    pair_weight: np.ndarray
+
+
+@functools.lru_cache(maxsize=32)
+def _compact_tables(tp: TrigPlan) -> _CompactTables:
+    n, upper = tp.n, _upper(tp.n)
+    index: Dict[Tuple[int, ...], int] = {}
+    for _, m in tp.terms:
+        index.setdefault(m, len(index))
+    n_coef = len(index)
+    for m in list(index):
+        for k in range(n):
+            dm = _derivative(tp, m, k)
+            if dm is not None:
+                index.setdefault(dm[0], len(index))
+    features = np.array(list(index), dtype=np.int64).reshape(len(index), n)
+    mass_terms = np.full((len(upper), n_coef), tp.n_terms, dtype=np.int64)
+    potential_terms = np.full((n_coef,), tp.n_terms, dtype=np.int64)
+    for t, (entry, m) in enumerate(tp.terms):
+        if entry < len(upper):
+            mass_terms[entry, index[m]] = t
+        else:
+            potential_terms[index[m]] = t
+    derivative = np.full((n_coef, n), len(index), dtype=np.int64)
+    factor = np.zeros((n_coef, n))
+    for m, f in list(index.items())[:n_coef]:
+        for k in range(n):
+            dm = _derivative(tp, m, k)
+            if dm is not None:
+                derivative[f, k], factor[f, k] = index[dm[0]], dm[1]
+    square = np.zeros((n, n), dtype=np.int64)
+    for e, (i, j) in enumerate(upper):
+        square[i, j] = square[j, i] = e
+    pair_weight = np.array([1.0 if i == j else 2.0 for i, j in upper])
+    return _CompactTables(features, mass_terms, potential_terms, derivative, factor, square, pair_weight)
+
+
+def _compact_features(tp: TrigPlan, tables: _CompactTables, q: Array) -> Array:
+    """``φ (F + 1, *b)``: every feature at ``q (n, *b)``, then the zero feature."""
+    rows = []
+    for i, per in enumerate(tp.periodic):
+        x = q[i]
+        one = jnp.ones_like(x)
+        if per:
+            c, s = jnp.cos(x), jnp.sin(x)
+            rows += [one, c, s, c * c - s * s, 2.0 * s * c]
+        else:
+            rows += [one, x, x * x, one, one]  # the last two are never picked
+    raw = jnp.stack(rows)                                                      # (5n, *b)
+    # Through a product with the identity, which XLA materializes: as the fused producer of
+    # the gathers below, cos and sin would be recomputed for every feature (~10x slower).
+    # (An optimization barrier does not survive XLA:CPU's pipeline here.)
+    base = jnp.tensordot(jnp.eye(raw.shape[0], dtype=raw.dtype), raw, axes=1)
+    base = base.reshape((tp.n, _PERIODIC) + raw.shape[1:])
+    phi = None
+    for i in range(tp.n):
+        picked = jnp.take(base[i], tables.features[:, i], axis=0)
+        phi = picked if phi is None else phi * picked
+    return jnp.concatenate([phi, jnp.zeros_like(phi[:1])])
+
+
+def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool = True):
+    """:func:`dynamics` in a few dozen operations whatever the number of terms: features
+    ``φ (F, *b)``, then ``M = A φ``, ``Ṁ = A (Σ_k q̇_k ∂_k φ)`` and
+    ``−½ q̇ᵀ ∂_k M q̇ + ∂_k V = Σ_f (a_f − ½ q̇ᵀ A_f q̇) ∂_k φ_f``, where ``∂_k φ`` is a gather
+    of φ (the basis is closed under d/dq, up to a factor) and ``A (E, F)``, ``a (F,)`` hold
+    M's and V's coefficients. For a large plan (the C-arm's 378 terms) it compiles several
+    times faster than the term-by-term program and runs several times slower."""
+    n, tables = tp.n, _compact_tables(tp)
+    padded = jnp.concatenate([coef, jnp.zeros_like(coef[:1])])
+    A, a = padded[tables.mass_terms], padded[tables.potential_terms]         # (E, F_t), (F_t,)
+    n_coef = A.shape[1]
+    phi = _compact_features(tp, tables, q)                                    # (F + 1, *b)
+    dot = lambda m, x: jnp.tensordot(m, x, axes=1)  # noqa: E731
+    M_up = dot(A, phi[:n_coef])
+    M = jnp.stack([jnp.stack([M_up[tables.square[i, j]] for j in range(n)]) for i in range(n)])
+    if not bias:
+        return M, None
+    trailing = (1,) * (q.ndim - 1)
+    pairs = jnp.stack([float(w) * qd[i] * qd[j] for w, (i, j) in zip(tables.pair_weight, _upper(n))])
+    weights = a.reshape((-1,) + trailing) - 0.5 * dot(A.T, pairs)            # (F_t, *b)
+    ones = jnp.ones((n_coef,), q.dtype)
+    phidot, force = None, []
+    for k in range(n):
+        factor = jnp.asarray(tables.derivative_factor[:, k], q.dtype).reshape((-1,) + trailing)
+        d_k = factor * jnp.take(phi, tables.derivative[:, k], axis=0)           # ∂_k φ (F_t, *b)
+        phidot = d_k * qd[k] if phidot is None else phidot + d_k * qd[k]
+        force.append(dot(ones, weights * d_k))  # a sum over features: faster as a product
+    Mdot_up = dot(A, phidot)
+    out = []
+    for i in range(n):
+        b = force[i]
+        for j in range(n):
+            b = b + Mdot_up[tables.square[i, j]] * qd[j]
+        out.append(b)
+    return M, jnp.stack(out)
+
+def mass_matrix(tp: TrigPlan, coef: Array, q: Array, compact: bool = False) -> Array:
+    """M(q) ``(n, n, *b)`` from the coefficients; ``q (n, *b)``. ``compact``: see
+    :func:`dynamics`."""
+    if compact:
+        return _compact_dynamics(tp, coef, q, q, bias=False)[0]
     coef, q = _tie(coef, q)
     features = _Features(tp, q)
     M = _square(tp, _mass_entries(tp, coef, features, q[0]), q[0])
@@ -437,11 +560,16 @@ def potential(tp: TrigPlan, coef: Array, q: Array) -> Array:
     return _zero(_combine([(t, m, 1.0) for t, m in _entries(tp)[-1]], coef, features, q[0]), q[0])
 
 
-def dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array) -> Tuple[Array, Array]:
+def dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, compact: bool = False) -> Tuple[Array, Array]:
     """``(M (n, n, *b), bias (n, *b))`` with ``bias = Ṁq̇ − ½ q̇ᵀ(∂M/∂q)q̇ + ∂V/∂q``.
 
     ``q, qd (n, *b)``: one state or a batch-last stack (elementwise over trailing axes).
+    ``compact=False`` writes every term out (the fastest program; its size and compile time
+    grow with the number of terms); ``compact=True`` evaluates the same sums as a few dense
+    products (:func:`_compact_dynamics`: a program of fixed size).
     """
+    if compact:
+        return _compact_dynamics(tp, coef, q, qd)
     n = tp.n
     coef, q, qd = _tie(coef, q, qd)
     like = q[0]

@@ -379,7 +379,7 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
 def _accelerations(system, q, qd, u, params):
     """Forward dynamics along a trajectory ``(T, n)``, in the form ``simulate`` picks."""
     form = _form(system, cheap=True)
-    if form == "trigonometric":
+    if form in fast.TRIG_FORMS:
         return fast.forward_dynamics(system, q, qd, u, params, form=form)
     return _engine_accelerations(system, q, qd, u, params)
 
