@@ -21,7 +21,7 @@ demo: install
 	$(BIN)/dynamo verify
 
 test: install-test
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder --durations=25
 
 clean:
 	rm -rf $(VENV) reports runs .pytest_cache *.egg-info

@@ -41,7 +41,7 @@ stage b131k 110 --systems arm6 --impls dynamo,mjx --dtypes float32,float64 --bat
 # 3. gradients of a rollout loss and the per-state kernels, smaller batch; closed forms
 stage extras 90 --systems arm6,phantom,carm --impls dynamo,closed_form,mjx --dtypes float32 \
   --batches 4096 --steps 50 --pipelines mass_matrix,bias,forward_dynamics,grad \
-  --grad-batch 1024 --grad-steps 50 --variants jacobian,jacobian_batch_last,linearized,trigonometric,trigonometric_batch_last
+  --grad-batch 1024 --grad-steps 50 --variants jacobian,jacobian_batch_last,linearized,trigonometric,trigonometric_batch_last,trigonometric_compact,trigonometric_compact_batch_last
 
 python3 - "$OUT" <<'PY'
 import glob, json, os, sys

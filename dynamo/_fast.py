@@ -62,7 +62,7 @@ import numpy as np
 
 from dynamo._core import engine, fastdyn, trigpoly
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
-from dynamo._core.validation import is_concrete_tree
+from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo._core.integrators import explicit_rk_step
 from dynamo.errors import InputError
 from dynamo.systems import System
@@ -207,7 +207,7 @@ def _with_concrete_coefficients(model, form, p, raw):
     if not is_concrete_tree(raw) or any(np.ndim(v) for v in raw.values()):
         return p
     dtype = jnp.result_type(*jax.tree_util.tree_leaves(p))
-    items = tuple(sorted((k, float(raw[k])) for k in p))
+    items = param_items({k: raw[k] for k in p})
     return dict(p, **{_TRIG_KEY: _trig_coefficients_cached(model, jnp.dtype(dtype).name, items)})
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from dynamo import _fast
 from dynamo._core import engine, trigpoly
-from dynamo._core.validation import is_concrete_tree
+from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo._core.sharding import Devices, shard_batched
 from dynamo._simulate import _simulation_form
 from dynamo.errors import InputError, ParameterError
@@ -129,7 +129,7 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
     raw = system.params if raw is None else raw
     if form in _fast.TRIG_FORMS and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
         dtype = jnp.result_type(q)
-        c0, K = _coefficient_map(system, tuple(sorted((k, float(v)) for k, v in raw.items())))
+        c0, K = _coefficient_map(system, param_items(raw))
         p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
         Y = jax.jacfwd(lambda c: _fast._tau(system, form, q, qd, qdd, {**p, _fast._TRIG_KEY: c}))(
             jnp.asarray(c0, dtype)) @ jnp.asarray(K, dtype)

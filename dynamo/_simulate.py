@@ -26,11 +26,6 @@ __all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_dri
 #: the straightforward path), ``"linearized"``, ``"trigonometric"``,
 #: ``"trigonometric_compact"``, or ``"auto"``.
 SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric", "trigonometric_compact")
-#: ``auto`` takes the trigonometric form only for plans of at most this many terms: its
-#: compile time grows with them. The C-arm has 378; the 6-DOF reference arm's Lagrangian
-#: (benchmarks/models/arm6.xml) has 971, and its 20-step rollout of 4 states took 34 s on
-#: the first call in that form against 5.8 s by the engine (2-core CPU, after a 9.6 s plan).
-SIMULATE_AUTO_TRIG_MAX_TERMS = 400
 
 
 class Trajectory(NamedTuple):
@@ -148,11 +143,11 @@ def simulate(
         :func:`dynamo.sharding.batch_mesh`); ``None`` runs on the default device. The
         result equals the unsharded one (bit-identical, or within one ulp where XLA
         vectorises the per-device batch shape differently); any batch size works.
-      form: how q̈ is computed, one of ``SIMULATE_FORMS``. ``"auto"`` (default) takes the
+      form: how q̈ is computed, one of ``SIMULATE_FORMS``. ``"auto"`` (default) takes a
         trigonometric form of :mod:`dynamo.fast` where it applies (natural Lagrangians of
-        rigid bodies: the PHANToM, the C-arm; with traced or batched parameters only for
-        plans of at most 64 terms; at most ``SIMULATE_AUTO_TRIG_MAX_TERMS`` otherwise) and
-        the ``"engine"`` elsewhere; every form gives the
+        rigid bodies: the PHANToM; for plans of more than 64 terms, such as the C-arm's, its
+        compact program; with traced or batched parameters only plans of at most 64 terms)
+        and the ``"engine"`` elsewhere; every form gives the
         engine's q̈ to ~1e-12 in float64 (tested), the trigonometric one compiles and runs
         far faster (PHANToM tracking rollout of 16000 RK steps: ~6 s against ~60 s on 2
         CPU cores, first call).
@@ -239,9 +234,9 @@ def _simulation_form(system: System, form: str, traced: bool) -> str:
         raise InputError(f"form must be one of {', '.join(SIMULATE_FORMS)}, got {form!r}")
     if form == "auto":
         auto = _fast._form(system, "auto", qdd_only=True, params=_fast._TRACED if traced else None)
-        if auto in _fast.TRIG_FORMS and _fast.trig_plan(system).n_terms <= SIMULATE_AUTO_TRIG_MAX_TERMS:
-            return auto
-        return "engine"
+        # dynamo.fast's choice where a trigonometric form applies (the compact program for
+        # large plans: the C-arm, the 6-DOF reference arm's 971 terms), else the engine
+        return auto if auto in _fast.TRIG_FORMS else "engine"
     if form in _fast.TRIG_FORMS:
         _fast.trig_plan(system)  # InputError when the form does not apply
     return form

@@ -10,7 +10,7 @@ import numpy as np
 
 from dynamo.errors import InputError, ParameterError
 
-__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree"]
+__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree", "param_items"]
 
 
 def is_concrete(x: Any) -> bool:
@@ -21,6 +21,12 @@ def is_concrete(x: Any) -> bool:
 def is_concrete_tree(tree: Any) -> bool:
     """True when every leaf of the pytree ``tree`` holds values (none is a tracer)."""
     return all(is_concrete(v) for v in jax.tree_util.tree_leaves(tree))
+
+
+def param_items(params) -> tuple:
+    """Concrete scalar parameters as sorted ``(name, float)`` pairs: a hashable key for caches
+    and static arguments of compiled programs."""
+    return tuple(sorted((k, float(v)) for k, v in params.items()))
 
 
 def as_array(

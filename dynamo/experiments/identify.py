@@ -45,6 +45,7 @@ import numpy as np
 from dynamo import _identify as ident
 from dynamo import systems
 from dynamo._core import engine
+from dynamo._core.validation import param_items
 from dynamo import fast
 from dynamo._simulate import _simulation_form, simulate
 from dynamo.errors import ConfigError
@@ -219,7 +220,7 @@ def _heldout_coefficients(cfg, key, coeffs, q_mid, omega):
 
 
 def _param_items(params):
-    return tuple(sorted((k, float(v)) for k, v in params.items()))
+    return param_items(params)
 
 
 def _form(system, cheap: bool) -> str:
