@@ -17,7 +17,9 @@ sums of the same kind of terms (``d cos(mq)/dq = −m sin(mq)``, ``d x^m/dx = m 
     bias_i = (Ṁ q̇)_i − ½ q̇ᵀ (∂M/∂q_i) q̇ + ∂V/∂q_i,   Ṁ = Σ_k q̇_k ∂M/∂q_k,
 
 all written out term by term as elementwise products, so one state and a batch-last stack
-``q (n, *b)`` run the same code.
+``q (n, *b)`` run the same code. ``compact=True`` evaluates the same sums as a few dense
+products over a feature vector instead (:func:`_compact_dynamics`): a program whose size
+does not grow with the number of terms.
 
 Applicability is established, not assumed: :func:`plan` checks, at the published and at
 randomly perturbed parameters, that each coordinate is periodic (2π) or treats it as
