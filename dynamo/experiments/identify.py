@@ -331,8 +331,7 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
     M_mj = np.zeros((n, n))
     mujoco.mj_fullM(m, d, M_mj)
     q0, v0 = jnp.asarray(ref_q[0]), jnp.asarray(ref_v[0])
-    M_dy = np.asarray(engine.mass_matrix(system.lagrangian, q0, v0, params))
-    b_dy = np.asarray(engine.bias(system.lagrangian, q0, v0, params))
+    M_dy, b_dy = (np.asarray(x) for x in _engine_mass_and_bias(system, q0, v0, params))
     if (np.abs(M_mj - M_dy).max() > 1e-9 * np.abs(M_dy).max()
             or np.abs(d.qfrc_bias - b_dy).max() > 1e-9 * np.abs(b_dy).max()):
         raise DynamoError(f"MuJoCo model of {system.name} disagrees with dynamo's M or bias (gravity, joint order?)")
@@ -383,6 +382,14 @@ def _accelerations(system, q, qd, u, params):
     if form in fast.TRIG_FORMS:
         return fast.forward_dynamics(system, q, qd, u, params, form=form)
     return _engine_accelerations(system, q, qd, u, params)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _engine_mass_and_bias(system, q, qd, params):
+    """The engine's ``(M (n, n), bias (n,))`` at one state (compiled: the C-arm's eager
+    Hessian dispatches op by op, ~11 s against ~3 s to compile)."""
+    return (engine.mass_matrix(system.lagrangian, q, qd, params),
+            engine.bias(system.lagrangian, q, qd, params))
 
 
 @functools.partial(jax.jit, static_argnums=0)
