@@ -137,8 +137,23 @@ def _check(model, layout: str, *arrays):
 
 
 def _params(model, params, dtype):
-    p = _system(model).check_params(params)
-    return {k: jnp.asarray(v, dtype) for k, v in p.items()}
+    p = _system(model)._host_params(params, dtype)
+    return {k: v if getattr(v, "dtype", None) == dtype else jnp.asarray(v, dtype) for k, v in p.items()}
+
+
+def _prepared_params(model, form, params, dtype):
+    """Checked parameters in ``dtype`` with the form's extras (:func:`_prepare`); the
+    published ones (``params=None``) cached per model, form and dtype: checking and
+    converting each parameter costs ~50 us of dispatch, milliseconds per call."""
+    if params is None:
+        return dict(_default_prepared(model, form, jnp.dtype(dtype).name))
+    return _prepare(model, form, _params(model, params, dtype))
+
+
+@functools.lru_cache(maxsize=64)
+def _default_prepared(model, form, dtype_name):
+    with jax.ensure_compile_time_eval():  # constants, also when first called under a user's jit
+        return _prepare(model, form, _params(model, None, jnp.dtype(dtype_name)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -289,7 +304,7 @@ def dynamics(model, q, qd, params=None, *, form: str = "auto", layout: str = "ba
     """
     form = _form(model, form, params=params)
     q, qd = _check(model, layout, ("q", q), ("qd", qd))
-    p = _prepare(model, form, _params(model, params, q.dtype))
+    p = _prepared_params(model, form, params, q.dtype)
     return _dynamics_jit(model, form, layout, q, qd, p)
 
 
@@ -320,7 +335,7 @@ def inverse_dynamics(model, q, qd, qdd, params=None, *, form: str = "auto", layo
     ``(B, n)`` batch_first or ``(n, B)`` batch_last."""
     form = _form(model, form, params=params)
     q, qd, qdd = _check(model, layout, ("q", q), ("qd", qd), ("qdd", qdd))
-    p = _prepare(model, form, _params(model, params, q.dtype))
+    p = _prepared_params(model, form, params, q.dtype)
     return _id_jit(model, form, layout, q, qd, qdd, p)
 
 
@@ -332,7 +347,7 @@ def inverse_dynamics_function(model, params=None, *, form: str = "auto", dtype=N
     parameters (default: JAX's default float)."""
     form = _form(model, form, params=params)
     dtype = jnp.result_type(float) if dtype is None else dtype
-    p = _prepare(model, form, _params(model, params, dtype))
+    p = _prepared_params(model, form, params, dtype)
 
     def tau(q, qd, qdd):
         return _tau(model, form, q, qd, qdd, p)
@@ -370,7 +385,7 @@ def forward_dynamics(model, q, qd, u, params=None, *, form: str = "auto", layout
     form = _form(model, form, qdd_only=True, params=params)
     q, qd, u = _check(model, layout, ("q", q), ("qd", qd), ("u", u))
     _check_devices(devices, q.ndim, layout)
-    p = _prepare(model, form, _params(model, params, q.dtype))
+    p = _prepared_params(model, form, params, q.dtype)
     if devices is None:
         return _fd_jit(model, form, layout, q, qd, u, p)
     args = (q, qd, u) if layout == "batch_first" else (q.T, qd.T, u.T)
@@ -465,7 +480,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form: str = "
     n = _system(model).n_dof
     axis = 0 if (layout == "batch_last" or q0.ndim == 1) else 1
     x0 = jnp.concatenate([q0, qd0], axis=axis)
-    p = _prepare(model, form, _params(model, params, q0.dtype))
+    p = _prepared_params(model, form, params, q0.dtype)
     dt_arr = jnp.asarray(dt, q0.dtype)
     if devices is None:
         xT, xs = _rollout_jit(model, form, layout, int(steps), bool(unroll_stages), bool(save), p, x0, dt_arr)

@@ -115,6 +115,28 @@ def test_inverse_dynamics_every_form():
         fast.inverse_dynamics(systems.load("phantom"), jnp.zeros(3), jnp.zeros(3), jnp.zeros(2))
 
 
+def test_published_and_explicit_parameters():
+    """params=None (the published values, prepared once and cached) and the same values
+    given explicitly (checked and converted per call, as NumPy) run the same program: equal
+    results; other values give the engine's dynamics at those values, and do not disturb
+    the cached default; float32 states keep float32 parameters."""
+    s = systems.load("phantom")
+    rng = np.random.default_rng(11)
+    q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (B, 3))) for _ in range(3))
+    heavier = {**s.params, "mbe": 2.0 * s.params["mbe"], "l2": 1.1 * s.params["l2"]}
+    ref_heavy = fast.forward_dynamics(s, q, qd, u, heavier, form="engine")
+    for form in ("engine", "linearized", *fast.TRIG_FORMS):
+        default = fast.forward_dynamics(s, q, qd, u, form=form)
+        assert np.array_equal(fast.forward_dynamics(s, q, qd, u, dict(s.params), form=form), default), form
+        assert _rel(fast.forward_dynamics(s, q, qd, u, heavier, form=form), ref_heavy) <= REL, form
+        assert _rel(default, ref_heavy) > 1e-3  # the parameters matter
+        assert np.array_equal(fast.forward_dynamics(s, q, qd, u, form=form), default), form
+        low = fast.forward_dynamics(s, *(x.astype(jnp.float32) for x in (q, qd, u)), form=form)
+        assert low.dtype == jnp.float32 and _rel(low, default) <= 1e-4, form
+    with pytest.raises(errors.ParameterError, match="param 'mbe' of system 'phantom' must be positive"):
+        fast.forward_dynamics(s, q, qd, u, {**s.params, "mbe": -1.0})
+
+
 @pytest.mark.parametrize("n", [1, 2, 5, 12])
 def test_unrolled_cholesky(n):
     rng = np.random.default_rng(n)

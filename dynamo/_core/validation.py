@@ -86,13 +86,16 @@ def check_params(
     dtype: Any = None,
     positive: Sequence[str] = (),
     exact_shape: bool = False,
+    as_numpy: bool = False,
 ) -> dict:
     """Return ``params`` (default: ``reference``) as a dict of arrays, after checking keys.
 
     Missing and unknown keys are errors naming them; values must be finite real numbers
     (or arrays of them, for batched parameters); names in ``positive`` must be > 0.
     ``exact_shape``: concrete values must have the shape of their reference value (one
-    state, no batch axis).
+    state, no batch axis). ``as_numpy``: concrete values as NumPy arrays (for arguments of a
+    compiled program: a JAX array per value costs ~30-50 us of dispatch, milliseconds for
+    a few dozen parameters); tracers pass through either way.
     """
     if params is None:
         params = reference
@@ -130,5 +133,6 @@ def check_params(
                 f"param {key!r} of {owner} must have shape {np.shape(reference[key])} for one state, "
                 f"got shape {host.shape}; batch with jax.vmap or simulate(..., batch_params=True)"
             )
-        out[key] = jnp.asarray(value, dtype=dtype or jnp.result_type(float))
+        dtype_ = dtype or jnp.result_type(float)
+        out[key] = np.asarray(host, dtype_) if as_numpy else jnp.asarray(value, dtype=dtype_)
     return out

@@ -131,6 +131,11 @@ class System:
         return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
                             exact_shape=True)
 
+    def _host_params(self, params, dtype) -> dict:
+        # compiled programs' arguments (dynamo.fast): concrete values as NumPy arrays of dtype
+        return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
+                            dtype=dtype, as_numpy=True)
+
     def _state(self, q, qd=None):
         n = self.n_dof
         q = as_array(q, "q", (n,))
