@@ -308,10 +308,11 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             t2 = time.perf_counter()
             if name not in rec.setup:  # the first use of the plan in this process built it
                 rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_plan_s", t1 - t0, form=form,
-                        terms=plan.n_terms, one_time=True)
+                        terms=plan.n_terms, one_time=True,
+                        plan_cache=bool(os.environ.get(_fast.PLAN_CACHE_ENV)))  # loaded, if kept
             if (name, dtype) not in rec.setup:
                 rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_coefficients_s", t2 - t1, form=form,
-                        one_time=True)
+                        one_time=True, plan_cache=bool(os.environ.get(_fast.PLAN_CACHE_ENV)))
             rec.setup.update({name, (name, dtype)})
         sharded = variant.endswith("_sharded")
         if sharded and n_devices == 1:

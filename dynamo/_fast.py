@@ -55,6 +55,7 @@ model's published values and can be traced (``jax.grad`` through :func:`rollout`
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -70,7 +71,7 @@ from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays, joint_
 
 Array = jax.Array
 
-__all__ = ["FORMS", "LAYOUTS", "dynamics", "mass_matrix", "inverse_dynamics", "inverse_dynamics_function",
+__all__ = ["FORMS", "LAYOUTS", "PLAN_CACHE_ENV", "default_plan_cache", "dynamics", "mass_matrix", "inverse_dynamics", "inverse_dynamics_function",
            "forward_dynamics", "rollout"]
 
 FORMS = ("auto", "engine", "linearized", "jacobian", "aba", "trigonometric", "trigonometric_compact")
@@ -156,13 +157,29 @@ def _default_prepared(model, form, dtype_name):
         return _prepare(model, form, _params(model, None, jnp.dtype(dtype_name)))
 
 
+#: Environment variable naming a folder where trigonometric plans (and the reason one does
+#: not apply) and their coefficients at the published parameters are kept across processes,
+#: keyed by :func:`dynamo._core.trigpoly.plan_key` (what was computed): the C-arm's take
+#: 6-7 s to find, the PHANToM's 2-3 s. Unset or empty: none kept.
+#: ``dynamo run`` and ``dynamo verify`` default it to :func:`default_plan_cache`.
+PLAN_CACHE_ENV = "DYNAMO_PLAN_CACHE"
+
+
+def default_plan_cache() -> str:
+    """``$XDG_CACHE_HOME/dynamo/trig-plans`` (default ``~/.cache/dynamo/trig-plans``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "dynamo", "trig-plans")
+
+
 @functools.lru_cache(maxsize=32)
 def trig_plan(model) -> trigpoly.TrigPlan:
     """The trigonometric form's static structure for ``model`` (found and checked once, at
-    the published parameters and perturbed ones; ``InputError`` if the form does not apply)."""
+    the published parameters and perturbed ones; ``InputError`` if the form does not apply),
+    kept in the folder :data:`PLAN_CACHE_ENV` names, if any."""
     s = _system(model)
     with jax.ensure_compile_time_eval():  # concrete work, also when first called under a user's jit
-        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name))
+        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name),
+                             cache_dir=os.environ.get(PLAN_CACHE_ENV) or None)
 
 
 #: ``auto`` tries the trigonometric form only where its grid (5 points per coordinate at
@@ -205,8 +222,11 @@ def _trig_coefficients_cached(model, dtype_name, items):
     p = {k: np.asarray(v, work) for k, v in items}
     tp = trig_plan(model)
     with jax.ensure_compile_time_eval():  # concrete parameters: computed now, also under a user's jit
-        coef = trigpoly.coefficients(tp, s.lagrangian, p)
-        trigpoly.check(tp, s.lagrangian, p, coef=coef, name=repr(s.name))  # at these parameters too
+        # kept across processes only at the published values (one file per system, not one
+        # per parameter set a loop visits)
+        published = items == param_items(s.params)
+        coef = trigpoly.checked_coefficients(tp, s.lagrangian, p, name=repr(s.name),  # checked here too
+                                             cache_dir=(os.environ.get(PLAN_CACHE_ENV) or None) if published else None)
         return coef.astype(dtype_name)
 
 

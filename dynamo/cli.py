@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import List, Optional
 
@@ -135,6 +136,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     # before any computation (dynamo/_runtime.py); benchmarks measure XLA's default threading
     configure_xla_cpu(threading=args.command != "bench")
+    if args.command in ("run", "verify"):  # not bench: it measures the plan's cost
+        from dynamo import _fast
+
+        os.environ.setdefault(_fast.PLAN_CACHE_ENV, _fast.default_plan_cache())
     if args.command == "bench":
         one_cpu_device_per_core()  # for the sharded variants; single-device runs use device 0
     if args.command is None:

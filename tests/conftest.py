@@ -16,6 +16,13 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)  # by the process that made it
 
+# Trigonometric plans likewise (dynamo.fast.PLAN_CACHE_ENV): found once per run, loaded by
+# the other processes; fresh each run, and never the user's ~/.cache.
+if "DYNAMO_PLAN_CACHE" not in os.environ:
+    _plans = tempfile.mkdtemp(prefix="dynamo-test-plans-")
+    os.environ["DYNAMO_PLAN_CACHE"] = _plans
+    atexit.register(shutil.rmtree, _plans, ignore_errors=True)
+
 # The suite's time is mostly XLA compiling (LLVM optimizing machine code for programs that
 # then run for milliseconds). LLVM's -O0 leaves the XLA program, its fusions and its
 # floating-point semantics as they are and only skips machine-code optimization: measured on

@@ -136,6 +136,51 @@ def test_prismatic_coordinate_gets_the_polynomial_basis():
         assert _rel(M, Me) <= REL and _rel(b, be) <= REL, form
 
 
+def test_plan_kept_across_processes(tmp_path, monkeypatch):
+    """trigpoly.plan(cache_dir=...): the first call finds the plan and writes one file, a
+    later one (as in another process) loads an equal plan without sampling L; a refusal is
+    kept too and raised again with its message; an unreadable or inconsistent file is found
+    again and rewritten. The key names the computation: the same for a re-traced L, another
+    for changed parameters or a changed constant inside L."""
+    params = {"mc": 1.0, "mp": 0.3, "l": 0.7, "g": 9.81, "k": 2.0}
+    found = trigpoly.plan(_cart_pole, 2, params)
+    kept = trigpoly.plan(_cart_pole, 2, params, cache_dir=str(tmp_path))
+    assert kept == found and len(list(tmp_path.glob("*.json"))) == 1
+    key = trigpoly.plan_key(_cart_pole, 2, params)
+    assert key == trigpoly.plan_key(lambda q, qd, p: _cart_pole(q, qd, p), 2, params)
+    assert key != trigpoly.plan_key(_cart_pole, 2, {**params, "k": 0.0})
+    stiffer = lambda q, qd, p: _cart_pole(q, qd, p) - 0.5 * np.float64(3.0) * q[0] ** 2  # noqa: E731
+    assert key != trigpoly.plan_key(stiffer, 2, params)
+
+    def no_sampling(*args):
+        raise AssertionError("sampled L although the plan was kept")
+
+    real_find = trigpoly._find_plan
+    monkeypatch.setattr(trigpoly, "_find_plan", no_sampling)
+    assert trigpoly.plan(_cart_pole, 2, params, cache_dir=str(tmp_path)) == found
+    gyro = lambda q, qd, p: 0.5 * qd @ qd + p["c"] * qd[0] * q[1]  # noqa: E731
+    monkeypatch.setattr(trigpoly, "_find_plan", real_find)
+    for _ in range(2):  # found, then kept
+        with pytest.raises(errors.InputError, match="natural Lagrangian"):
+            trigpoly.plan(gyro, 2, {"c": 0.5}, name="'gyroscopic'", cache_dir=str(tmp_path))
+        monkeypatch.setattr(trigpoly, "_find_plan", no_sampling)
+    path = tmp_path / (key + ".json")
+    for bad in ("{not json", '{"n": 2, "periodic": [false, true], "terms": [[99, [0, 0]]]}'):
+        path.write_text(bad)
+        monkeypatch.setattr(trigpoly, "_find_plan", real_find)
+        assert trigpoly.plan(_cart_pole, 2, params, cache_dir=str(tmp_path)) == found
+        monkeypatch.setattr(trigpoly, "_find_plan", no_sampling)
+        assert trigpoly.plan(_cart_pole, 2, params, cache_dir=str(tmp_path)) == found  # rewritten
+    assert not list(tmp_path.glob("*.tmp"))
+    # the coefficients (at given parameters) likewise
+    monkeypatch.setattr(trigpoly, "coefficients", trigpoly.coefficients)
+    coef = trigpoly.checked_coefficients(found, _cart_pole, params, cache_dir=str(tmp_path))
+    assert len(list(tmp_path.glob("*.npy"))) == 1
+    assert np.array_equal(coef, trigpoly.coefficients(found, _cart_pole, params))
+    monkeypatch.setattr(trigpoly, "coefficients", no_sampling)
+    assert np.array_equal(trigpoly.checked_coefficients(found, _cart_pole, params, cache_dir=str(tmp_path)), coef)
+
+
 @pytest.mark.parametrize("form", fast.TRIG_FORMS)
 def test_float32_inputs(form):
     s = systems.load("phantom")

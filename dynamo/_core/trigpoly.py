@@ -33,7 +33,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import itertools
+import json
+import os
+import tempfile
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
 
 import jax
@@ -45,7 +49,7 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["TrigPlan", "plan", "check", "coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
+__all__ = ["TrigPlan", "plan", "plan_key", "check", "coefficients", "checked_coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
 
 # Per-coordinate bases and the derivative of each basis function as (index, factor).
 _PERIODIC = 5  # 1, cos q, sin q, cos 2q, sin 2q
@@ -181,7 +185,8 @@ def _dtype(params):
     return jnp.result_type(*jax.tree_util.tree_leaves(params))
 
 
-def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the system") -> TrigPlan:
+def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the system",
+         cache_dir: Optional[str] = None) -> TrigPlan:
     """Find and check the trigonometric-polynomial structure of ``L`` (concrete work, once).
 
     Coordinates whose M and V are 2π-periodic get the trigonometric basis, the others the
@@ -195,12 +200,117 @@ def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the sy
       params: the reference parameters (a dict of scalars).
       seed: seeds the perturbed parameters and the check states.
       name: used in error messages.
+      cache_dir: a folder where the outcome (the plan, or the reason it does not apply) is
+        kept across processes, under :func:`plan_key`; ``None``: not kept.
 
     Raises:
       InputError: when the interpolant does not reproduce M and V at random configurations,
         or ``L`` differs from ``½ q̇ᵀ M(q) q̇ − V(q)`` at random states (a continuum robot's
         Lagrangian, a velocity-dependent potential …).
     """
+    if cache_dir is None:
+        return _find_plan(L, n, params, seed, name)
+    path = os.path.join(cache_dir, plan_key(L, n, params, seed) + ".json")
+    kept = _load_plan(path, n)
+    if kept is None:
+        try:
+            kept = _find_plan(L, n, params, seed, name)
+        except InputError as err:
+            kept = str(err)
+        _store_plan(path, kept)
+    if isinstance(kept, str):
+        raise InputError(kept)
+    return kept
+
+
+_PLAN_FORMAT = 1  # of the cached files; part of the key
+
+
+def plan_key(L: Callable, n: int, params: Any, seed: int = 0) -> str:
+    """A hex digest naming what :func:`plan` finds: ``L``'s program (its jaxpr and closed-over
+    constants, traced at abstract states and parameters), ``n``, the parameters' values, the
+    seed, the float width, this module's bases and thresholds and the JAX and file-format
+    versions. Equal keys: the same computation, so the same plan."""
+    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    state = jax.ShapeDtypeStruct((n,), dtype)
+    abstract = {k: jax.ShapeDtypeStruct(np.shape(v), dtype) for k, v in params.items()}
+    closed = jax.make_jaxpr(L)(state, state, abstract)
+    h = hashlib.sha256(str(closed.jaxpr).encode())
+    for c in closed.consts:
+        a = np.asarray(c)
+        h.update(f"{a.dtype}{a.shape}".encode() + a.tobytes())
+    values = sorted((k, np.asarray(v, float).tolist()) for k, v in params.items())
+    h.update(repr((_PLAN_FORMAT, jax.__version__, str(np.dtype(dtype)), n, seed, values, _PERIODIC, _POLY,
+                   _POLY_NODES.tolist(), _KEEP, _CHECK_RTOL, _CHECK_RTOL_FLOAT32, _RATE)).encode())
+    return h.hexdigest()
+
+
+def _load_plan(path: str, n: int):
+    """The kept outcome at ``path`` (a TrigPlan, or the message of the InputError), or None
+    when there is none or it is unreadable (then it is found again and rewritten)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            kept = json.load(f)
+        if "error" in kept:
+            return str(kept["error"])
+        periodic = tuple(bool(p) for p in kept["periodic"])
+        terms = tuple((int(e), tuple(int(i) for i in m)) for e, m in kept["terms"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    n_entries = n * (n + 1) // 2 + 1
+    sizes = [_PERIODIC if p else _POLY for p in periodic]
+    if int(kept.get("n", -1)) != n or len(periodic) != n or not all(
+            0 <= e < n_entries and len(m) == n and all(0 <= i < k for i, k in zip(m, sizes)) for e, m in terms):
+        return None
+    return TrigPlan(n=n, periodic=periodic, terms=terms)
+
+
+def _store_plan(path: str, kept) -> None:
+    record = ({"error": kept} if isinstance(kept, str) else
+              {"n": kept.n, "periodic": list(kept.periodic), "terms": [[e, list(m)] for e, m in kept.terms]})
+    _write_atomically(path, lambda f: f.write(json.dumps(record).encode()))
+
+
+def _write_atomically(path: str, write: Callable) -> None:
+    """``write(binary file)``, then renamed into place: concurrent processes read a whole
+    file or none. A folder that cannot be written only costs the cache."""
+    tmp = None
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except OSError:
+        if tmp is not None and os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def checked_coefficients(tp: TrigPlan, L: Callable, params: Any, *, name: str = "the system",
+                         cache_dir: Optional[str] = None) -> Array:
+    """:func:`coefficients` at concrete ``params``, checked there (:func:`check`), kept in
+    ``cache_dir`` (if given) under the key of ``L`` at these parameters and the plan: a
+    process that finds them there skips the grid's sampling and the check, and compiles
+    neither."""
+    dtype = _dtype(params)
+    path = None
+    if cache_dir is not None:
+        key = hashlib.sha256(f"{plan_key(L, tp.n, params)}{tp!r}{np.dtype(dtype)}".encode()).hexdigest()
+        path = os.path.join(cache_dir, key + ".npy")
+        try:
+            kept = np.load(path)
+            if kept.shape == (tp.n_terms,) and kept.dtype == np.dtype(dtype) and np.isfinite(kept).all():
+                return jnp.asarray(kept)
+        except (OSError, ValueError):
+            pass
+    coef = coefficients(tp, L, params)
+    check(tp, L, params, coef=coef, name=name)
+    if path is not None:
+        _write_atomically(path, lambda f: np.save(f, np.asarray(coef)))
+    return coef
+
+
+def _find_plan(L: Callable, n: int, params: Any, seed: int, name: str) -> TrigPlan:
     rng = np.random.default_rng(seed)
     dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
     p0 = {k: np.asarray(v, dtype) for k, v in params.items()}
