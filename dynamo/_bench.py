@@ -346,7 +346,7 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             if layout == "batch_last":
                 q, qd = q.T, qd.T
             u = jnp.zeros_like(q)
-            bat = lambda f: _fast._batched(f, layout, 2, form)  # noqa: E731
+            bat = lambda f: _fast._batched(f, layout, 2, form, model)  # noqa: E731
             # the parameters (and the trigonometric coefficients) are an argument of each
             # program, as in dynamo.fast: closed over, XLA would fold them in as constants,
             # which is not the program a user's call compiles (nor its speed)

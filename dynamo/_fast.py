@@ -293,14 +293,19 @@ def _qdd(model, form, q, qd, u, p):
     return fastdyn.solve(M, engine.generalized_force(q, qd, u, p, s.force, s.input_map) - b)
 
 
-def _batched(fn, layout, ndim, form):
-    """Map a one-state function over the batch axis of the given layout."""
+def _batched(fn, layout, ndim, form, forces_of=None):
+    """Map a one-state function over the batch axis of the given layout. ``forces_of``: the
+    model, where ``fn`` applies its passive force or input map (q̈, τ): those are written for
+    one state, so a Lagrangian form then broadcasts over a batch-last stack only for a
+    system that has neither (a force like ``qd @ D`` would silently mix states)."""
     if ndim == 1:
         return fn
     if layout == "batch_first":
         return jax.vmap(fn)
     if form in _NATIVE_BATCH_LAST:
-        return fn  # broadcast over the trailing batch axis natively
+        s = None if forces_of is None or form in ("jacobian", "aba") else _system(forces_of)
+        if s is None or (s.force is None and s.input_map is None):
+            return fn  # broadcast over the trailing batch axis natively
     return jax.vmap(fn, in_axes=-1, out_axes=-1)
 
 
@@ -313,7 +318,7 @@ def _dynamics_jit(model, form, layout, q, qd, p):
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _fd_jit(model, form, layout, q, qd, u, p):
     p = _prepare(model, form, p)
-    return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, q.ndim, form)(q, qd, u)
+    return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, q.ndim, form, model)(q, qd, u)
 
 
 def dynamics(model, q, qd, params=None, *, form: str = "auto", layout: str = "batch_first"):
@@ -346,7 +351,7 @@ def _tau(model, form, q, qd, qdd, p):
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _id_jit(model, form, layout, q, qd, qdd, p):
     p = _prepare(model, form, p)
-    return _batched(lambda a, b, c: _tau(model, form, a, b, c, p), layout, q.ndim, form)(q, qd, qdd)
+    return _batched(lambda a, b, c: _tau(model, form, a, b, c, p), layout, q.ndim, form, model)(q, qd, qdd)
 
 
 def inverse_dynamics(model, q, qd, qdd, params=None, *, form: str = "auto", layout: str = "batch_first"):
@@ -382,7 +387,7 @@ def _sharded_fd_fn(model, form, layout):
     def fn(p, q, qd, u):
         p = _prepare(model, form, p)
         if layout == "batch_last":
-            return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form)(q.T, qd.T, u.T).T
+            return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form, model)(q.T, qd.T, u.T).T
         return jax.vmap(lambda a, b, c: _qdd(model, form, a, b, c, p))(q, qd, u)
 
     return fn
@@ -426,7 +431,7 @@ def _rollout_fn(model, form, layout, steps, unroll_stages, save, ndim):
             def vf(t, x):
                 q, qd = x[:n], x[n:]
                 acc = _batched(lambda a, b: _qdd(model, form, a, b, jnp.zeros_like(a), p),
-                               layout, ndim, form)(q, qd)
+                               layout, ndim, form, model)(q, qd)
                 return jnp.concatenate([qd, acc], axis=0)
         else:
             def vf(t, x):

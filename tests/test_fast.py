@@ -115,6 +115,29 @@ def test_inverse_dynamics_every_form():
         fast.inverse_dynamics(systems.load("phantom"), jnp.zeros(3), jnp.zeros(3), jnp.zeros(2))
 
 
+def test_batch_last_with_a_passive_force_written_for_one_state():
+    """A passive force written for one state (``qd @ D.T``, a matrix product that would mix
+    the states of a broadcast (n, B) stack with B = n): the Lagrangian forms vmap it in the
+    batch_last layout, so q̈, τ and a rollout equal the batch_first ones."""
+    D = jnp.asarray([[0.3, 0.1], [-0.2, 0.4]])
+    coupled = dynamo.System(
+        "coupled_damping_pendulum", ("a", "b"),
+        lambda q, qd, p: (0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
+                          + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))),
+        {"m": 1.2}, force=lambda q, qd, p: -(qd @ D.T))
+    rng = np.random.default_rng(12)
+    q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (2, 2))) for _ in range(3))  # B = n = 2
+    ref = jax.vmap(coupled.forward_dynamics)(q, qd, u)
+    for form in ("linearized", *fast.TRIG_FORMS):
+        assert _rel(fast.forward_dynamics(coupled, q, qd, u, form=form), ref) <= REL, form
+        assert _rel(fast.forward_dynamics(coupled, q.T, qd.T, u.T, form=form, layout="batch_last").T, ref) <= REL, form
+        tau = fast.inverse_dynamics(coupled, q.T, qd.T, ref.T, form=form, layout="batch_last").T
+        assert _rel(tau, u) <= 1e-10, form
+        first = fast.rollout(coupled, q, qd, dt=1e-3, steps=5, form=form)
+        last = fast.rollout(coupled, q.T, qd.T, dt=1e-3, steps=5, form=form, layout="batch_last")
+        assert all(_rel(b.T, a) <= REL for a, b in zip(first, last)), form
+
+
 def test_published_and_explicit_parameters():
     """params=None (the published values, prepared once and cached) and the same values
     given explicitly (checked and converted per call, as NumPy) run the same program: equal
