@@ -300,12 +300,17 @@ def _batched(fn, layout, ndim, form, forces_of=None):
     system that has neither (a force like ``qd @ D`` would silently mix states)."""
     if ndim == 1:
         return fn
+    s = None if forces_of is None or form in ("jacobian", "aba") else _system(forces_of)
+    native = form in _NATIVE_BATCH_LAST and (s is None or (s.force is None and s.input_map is None))
     if layout == "batch_first":
+        if native and form == "trigonometric_compact":
+            # transposed to the native batch-last program: the C-arm's RK4 rollout 1.9-2.0x
+            # and q̈ 1.3-1.4x the vmapped ones at batch 256-4096 (benchmarks/compact_layout.py,
+            # cpu-2026-12-21/compact_layout; the written-out form's 0.95-1.01x is not worth it)
+            return lambda *xs: jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), fn(*(x.T for x in xs)))
         return jax.vmap(fn)
-    if form in _NATIVE_BATCH_LAST:
-        s = None if forces_of is None or form in ("jacobian", "aba") else _system(forces_of)
-        if s is None or (s.force is None and s.input_map is None):
-            return fn  # broadcast over the trailing batch axis natively
+    if native:
+        return fn  # broadcast over the trailing batch axis natively
     return jax.vmap(fn, in_axes=-1, out_axes=-1)
 
 
@@ -388,7 +393,7 @@ def _sharded_fd_fn(model, form, layout):
         p = _prepare(model, form, p)
         if layout == "batch_last":
             return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form, model)(q.T, qd.T, u.T).T
-        return jax.vmap(lambda a, b, c: _qdd(model, form, a, b, c, p))(q, qd, u)
+        return _batched(lambda a, b, c: _qdd(model, form, a, b, c, p), layout, 2, form, model)(q, qd, u)
 
     return fn
 
@@ -436,7 +441,7 @@ def _rollout_fn(model, form, layout, steps, unroll_stages, save, ndim):
         else:
             def vf(t, x):
                 q, qd = x[:, :n], x[:, n:]
-                acc = jax.vmap(lambda a, b: _qdd(model, form, a, b, jnp.zeros_like(a), p))(q, qd)
+                acc = _batched(lambda a, b: _qdd(model, form, a, b, jnp.zeros_like(a), p), layout, 2, form, model)(q, qd)
                 return jnp.concatenate([qd, acc], axis=1)
 
         def step(x, _):

@@ -85,10 +85,11 @@ def test_phantom_rollout_and_its_derivative_match_engine():
     s = systems.load("phantom")
     rng = np.random.default_rng(4)
     q0, qd0 = (jnp.asarray(rng.uniform(-1, 1, (4, 3))) for _ in range(2))
-    out = fast.rollout(s, q0, qd0, dt=1e-3, steps=20, form="trigonometric", save=True)
     ref = fast.rollout(s, q0, qd0, dt=1e-3, steps=20, form="engine", save=True)
-    for a, r in zip(out, ref):
-        assert _rel(a, r) <= REL
+    for form in fast.TRIG_FORMS:  # batch_first: the compact program runs transposed, batch-last
+        out = fast.rollout(s, q0, qd0, dt=1e-3, steps=20, form=form, save=True)
+        for a, r in zip(out, ref):
+            assert _rel(a, r) <= REL, form
     p = {k: jnp.asarray(v) for k, v in s.params.items()}
 
     def loss(form):
