@@ -187,3 +187,19 @@ def test_stale_incomplete_folder_is_replaced(tmp_path, small_run):
 def test_config_error_type():
     with pytest.raises(ConfigError):
         prepare_config(os.path.join(ROOT, "README.md"))
+
+
+def test_run_and_verify_keep_plans_in_the_user_cache_by_default(tmp_path, monkeypatch, capsys):
+    """`dynamo run` / `dynamo verify` default DYNAMO_PLAN_CACHE to
+    $XDG_CACHE_HOME/dynamo/trig-plans; a folder already set is kept; other commands set none."""
+    from dynamo import fast
+
+    monkeypatch.delenv(fast.PLAN_CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert cli.main(["systems"]) == 0
+    assert fast.PLAN_CACHE_ENV not in os.environ
+    assert cli.main(["run", str(tmp_path / "missing.toml")]) == 2  # fails after the default is set
+    assert os.environ[fast.PLAN_CACHE_ENV] == os.path.join(str(tmp_path), "dynamo", "trig-plans")
+    monkeypatch.setenv(fast.PLAN_CACHE_ENV, str(tmp_path / "mine"))
+    assert cli.main(["verify", "no_such_system"]) != 0
+    assert os.environ[fast.PLAN_CACHE_ENV] == str(tmp_path / "mine")
