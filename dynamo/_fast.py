@@ -154,7 +154,11 @@ def _prepared_params(model, form, params, dtype):
 @functools.lru_cache(maxsize=64)
 def _default_prepared(model, form, dtype_name):
     with jax.ensure_compile_time_eval():  # constants, also when first called under a user's jit
-        return _prepare(model, form, _params(model, None, jnp.dtype(dtype_name)))
+        p = _prepare(model, form, _params(model, None, jnp.dtype(dtype_name)))
+    for v in p.values():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)  # shared by every call
+    return p
 
 
 #: Environment variable naming a folder where trigonometric plans (and the reason one does
