@@ -671,8 +671,12 @@ def to_markdown(records: List[dict]) -> str:
 
 
 def plot(records: List[dict], path: str, metric: str = "rollout_steps_per_s") -> Optional[str]:
-    """Log-log plot of ``metric`` against batch size, one line per (system, impl, variant, dtype)."""
-    import matplotlib
+    """Log-log plot of ``metric`` against batch size, one line per (system, impl, variant, dtype).
+    ``None`` (no plot) where matplotlib is not installed: the records and tables do not need it."""
+    try:
+        import matplotlib
+    except ImportError:
+        return None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
