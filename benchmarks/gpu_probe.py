@@ -44,17 +44,22 @@ def main(argv=None) -> int:
     os.makedirs(args.out, exist_ok=True)
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
-    from dynamo import _bench, _fast
+    from dynamo import compiled as compiled_dynamics, forms
+    from dynamo._fast import rollout_program
+    from dynamo.systems import serial_arm
 
+    here = os.path.dirname(os.path.abspath(__file__))
     with jax.enable_x64(args.dtype == "float64"):
-        model, system, _ = _bench._model("arm6")
-        p = _fast._params(model, None, args.dtype)
-        q, qd = _bench._states(system, args.batch, args.dtype)
+        model = serial_arm.from_mjcf(os.path.join(here, "models", "arm6.xml"), name="arm6")
+        rng = np.random.default_rng(0)
+        q, qd = (jnp.asarray(rng.uniform(-1, 1, (args.batch, 6)), args.dtype) for _ in range(2))
         for variant, form, layout in (("aba", "aba", "batch_first"), ("aba_batch_last", "aba", "batch_last"),
                                       ("jacobian_batch_last", "jacobian", "batch_last")):
+            p = compiled_dynamics(model, form, args.dtype).prepare()
             x0 = jnp.concatenate([q.T, qd.T], 0) if layout == "batch_last" else jnp.concatenate([q, qd], 1)
-            roll = _fast._rollout_fn(model, form, layout, args.steps, False, False, 2)
+            roll = rollout_program(model, forms.get(form), layout, args.steps, False, False, 2)
             fn = lambda pp, x: roll(pp, x, jnp.asarray(1e-3, args.dtype))[0]  # noqa: E731
             t0 = time.perf_counter()
             compiled = jax.jit(fn).lower(p, x0).compile()

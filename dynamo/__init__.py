@@ -9,47 +9,59 @@ Coriolis matrix, the gravity vector, forward and inverse dynamics, energy and ro
     G = dynamo.gravity(L, q, params)                 # (n,)
     qdd = dynamo.forward_dynamics(L, q, qd, tau, params)
 
-Public modules: ``dynamo.kinematics`` (so(3)/se(3), twists, DH, Jacobians),
-``dynamo.systems`` (the registry of robots), ``dynamo.errors``.
+A user's robot: ``dynamo.System(L, q_names=("x", "theta"), params={...})``; its methods
+(``mass_matrix``, ``bias``, ``gravity``, ``coriolis_matrix``, ``forward_dynamics``,
+``inverse_dynamics``, ``energy``) take one state ``(n,)`` or a batch ``(..., n)`` and run
+compiled programs (:func:`compiled`).
+
+Public modules: ``dynamo.forms`` (the algorithms, as objects), ``dynamo.fast`` (batched
+dynamics and rollouts in a chosen form and layout), ``dynamo.identify``, ``dynamo.tune``,
+``dynamo.kinematics`` (so(3)/se(3), twists, DH, Jacobians), ``dynamo.systems`` (the registry
+of robots), ``dynamo.sharding``, ``dynamo.errors``.
 """
 
-from dynamo import errors, kinematics, sharding, systems
-from dynamo import tune  # noqa: F401  (gain tuning: dynamo.tune)
-from dynamo import fast  # noqa: F401  (fast batched dynamics and rollouts: dynamo.fast)
-from dynamo._core.engine import (
+from dynamo import errors, fast, forms, identify, kinematics, sharding, systems, tune
+from dynamo._compiled import CompiledDynamics, compiled
+from dynamo._core.cached import (
     bias,
     coriolis_matrix,
     energy,
     forward_dynamics,
-    generalized_force,
     gravity,
     inverse_dynamics,
     mass_matrix,
     mass_matrix_dot,
     momentum,
-    power,
 )
+from dynamo._core.constraints import constrained_forward_dynamics
+from dynamo._core.engine import generalized_force, power
 from dynamo._core.rigid_body import parallel_axis, rigid_body_energies
-from dynamo._core.constraints import constrained_forward_dynamics  # noqa: F401
+from dynamo._ik import IKResult, make_ik_solver, solve_ik
 from dynamo._simulate import SIMULATE_FORMS, Trajectory, energy_drift, explicit_rk_step, rk4_step, simulate
 from dynamo.systems import System
-from dynamo._ik import IKResult, make_ik_solver, solve_ik  # noqa: F401  (inverse kinematics)
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "bias",
+    "CompiledDynamics",
+    "compiled",
+    "constrained_forward_dynamics",
     "coriolis_matrix",
     "energy",
     "energy_drift",
-    "explicit_rk_step",
     "errors",
+    "explicit_rk_step",
+    "fast",
+    "forms",
     "forward_dynamics",
     "generalized_force",
     "gravity",
+    "identify",
+    "IKResult",
     "inverse_dynamics",
     "kinematics",
-    "sharding",
+    "make_ik_solver",
     "mass_matrix",
     "mass_matrix_dot",
     "momentum",
@@ -57,9 +69,12 @@ __all__ = [
     "power",
     "rigid_body_energies",
     "rk4_step",
+    "sharding",
     "SIMULATE_FORMS",
     "simulate",
+    "solve_ik",
     "System",
     "systems",
     "Trajectory",
+    "tune",
 ]

@@ -273,47 +273,51 @@ def _on_devices(fn, params, *args):
     import jax
     from jax.sharding import NamedSharding, PartitionSpec
 
-    from dynamo._core.sharding import AXIS, _sharded, batch_mesh
+    from dynamo._core.sharding import AXIS, batch_mesh, sharded_program
 
     mesh = batch_mesh("all")
     placed = (jax.device_put(params, NamedSharding(mesh, PartitionSpec())),)
     placed += tuple(jax.device_put(a, NamedSharding(mesh, PartitionSpec(AXIS))) for a in args)
-    return _sharded(fn, mesh, (False,) + (True,) * len(args)), placed
+    return sharded_program(fn, mesh, (False,) + (True,) * len(args)), placed
 
 
 def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick):
     import jax
     import jax.numpy as jnp
 
-    from dynamo import _fast
-    from dynamo._core import engine
+    from dynamo import forms
+    from dynamo._compiled import compiled
+    from dynamo._fast import rollout_program, sharded_forward_dynamics_program, sharded_rollout_program
+    from dynamo._forms import PLAN_CACHE_ENV, trig_plan
 
     model, system, _ = _model(name)
-    p = _fast._params(model, None, dtype)
-    L = system.lagrangian
     n_devices = len(jax.devices())
-    p_published = p
-    for variant, form, layout in _dynamo_variants(name, model):
+    p_published = {k: jnp.asarray(v, dtype) for k, v in system.params.items()}
+    for variant, form_name, layout in _dynamo_variants(name, model):
         if rec.variants and variant not in rec.variants:
             continue
-        p = p_published
-        if form in _fast.TRIG_FORMS:
+        form = forms.get(form_name)
+        dyn = compiled(model, form, dtype)
+        if isinstance(form, forms.Trigonometric):
             # one-time setup, outside the timed pipelines: the plan (the structure of M and V,
             # found and checked once per system) and the coefficients at these parameters
             t0 = time.perf_counter()
-            plan = _fast.trig_plan(model)
+            plan = trig_plan(model)
             t1 = time.perf_counter()
-            p = _fast._prepare(model, form, p_published)
-            _block(p[_fast._TRIG_KEY])
+            _block(dyn.prepare(None).coefficients)
             t2 = time.perf_counter()
             if name not in rec.setup:  # the first use of the plan in this process built it
-                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_plan_s", t1 - t0, form=form,
+                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_plan_s", t1 - t0, form=form_name,
                         terms=plan.n_terms, one_time=True,
-                        plan_cache=bool(os.environ.get(_fast.PLAN_CACHE_ENV)))  # loaded, if kept
+                        plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)))  # loaded, if kept
             if (name, dtype) not in rec.setup:
-                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_coefficients_s", t2 - t1, form=form,
-                        one_time=True, plan_cache=bool(os.environ.get(_fast.PLAN_CACHE_ENV)))
+                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_coefficients_s", t2 - t1, form=form_name,
+                        one_time=True, plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)))
             rec.setup.update({name, (name, dtype)})
+        # the parameters (and the trigonometric coefficients) are an argument of each
+        # program, as in the System methods: closed over, XLA would fold them in as
+        # constants, which is not the program a user's call compiles (nor its speed)
+        data = dyn.prepare(None)
         sharded = variant.endswith("_sharded")
         if sharded and n_devices == 1:
             if rec.variants:
@@ -324,21 +328,21 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 if B % n_devices:
                     continue
                 q, qd = _states(system, B, dtype)
-                fd = _fast._sharded_fd_fn(model, form, layout)
-                roll = _fast._sharded_rollout_fn(model, form, layout, steps, False, False)
+                fd = sharded_forward_dynamics_program(model, form, layout)
+                roll = sharded_rollout_program(model, form, layout, steps, False, False)
                 dt_arr = jnp.asarray(dt, dtype)
                 sharded_pipes = {  # the parameters an argument, replicated
-                    "forward_dynamics": (_on_devices(fd, p, q, qd, jnp.zeros_like(q)), B),
-                    "rollout": (_on_devices(lambda pp, x: roll(pp, x, dt_arr)[0], p, jnp.concatenate([q, qd], axis=1)),
+                    "forward_dynamics": (_on_devices(fd, data, q, qd, jnp.zeros_like(q)), B),
+                    "rollout": (_on_devices(lambda pp, x: roll(pp, x, dt_arr)[0], data, jnp.concatenate([q, qd], axis=1)),
                                 B * steps),
                 }
                 for pname, ((fn, args), count) in sharded_pipes.items():
                     if pname not in pipes:
                         continue
-                    compiled, tc = _compile(fn, *args)
-                    t = _best(lambda: _block(compiled(*args)), min_time)
+                    compiled_fn, tc = _compile(fn, *args)
+                    t = _best(lambda: _block(compiled_fn(*args)), min_time)
                     metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
-                    extra = dict(form=form, layout=layout, devices=n_devices)
+                    extra = dict(form=form_name, layout=layout, devices=n_devices)
                     rec.add(name, "dynamo", variant, dtype, B, metric, count / t, **extra)
                     rec.add(name, "dynamo", variant, dtype, B, f"{pname}_compile_s", tc, **extra)
                 continue
@@ -346,33 +350,26 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             if layout == "batch_last":
                 q, qd = q.T, qd.T
             u = jnp.zeros_like(q)
-            bat = lambda f: _fast._batched(f, layout, 2, form, model)  # noqa: E731
-            # the parameters (and the trigonometric coefficients) are an argument of each
-            # program, as in dynamo.fast: closed over, XLA would fold them in as constants,
-            # which is not the program a user's call compiles (nor its speed)
             pipelines = {
-                "mass_matrix": (lambda pp, a: bat(lambda a_: _fast._M_b(model, form, a_, jnp.zeros_like(a_), pp)[0])(a),
-                                (q,), B),
-                "bias": (lambda pp, a, b: bat(lambda a_, b_: _fast._M_b(model, form, a_, b_, pp)[1])(a, b), (q, qd), B),
-                "forward_dynamics": (lambda pp, a, b, c: bat(lambda a_, b_, c_: _fast._qdd(model, form, a_, b_, c_, pp))(a, b, c),
-                                     (q, qd, u), B),
+                "mass_matrix": (dyn.program("mass_matrix", layout), (q,), B),
+                "bias": (dyn.program("bias", layout), (q, qd), B),
+                "forward_dynamics": (dyn.program("forward_dynamics", layout), (q, qd, u), B),
             }
-            if form == "engine":
-                pipelines["coriolis"] = (lambda pp, a, b: jax.vmap(lambda a_, b_: engine.coriolis_matrix(L, a_, b_, pp))(a, b),
-                                         (q, qd), B)
-            roll = _fast._rollout_fn(model, form, layout, steps, False, False, 2)
+            if form == forms.Engine():
+                pipelines["coriolis"] = (dyn.program("coriolis_matrix", layout), (q, qd), B)
+            roll = rollout_program(model, form, layout, steps, False, False, 2)
             axis = 0 if layout == "batch_last" else 1
             x0 = jnp.concatenate([q, qd], axis=axis)
             pipelines["rollout"] = (lambda pp, x: roll(pp, x, jnp.asarray(dt, dtype))[0], (x0,), B * steps)
             for pname, (fn, args, count) in pipelines.items():
-                if pname not in pipes or (form == "aba" and pname in ("mass_matrix", "bias")):
+                if pname not in pipes or (not form.gives_mass_matrix and pname in ("mass_matrix", "bias")):
                     continue  # the articulated-body algorithm gives q̈ only
-                args = (p,) + args
-                compiled, tc = _compile(fn, *args)
-                t = _best(lambda: _block(compiled(*args)), min_time)
+                args = (data,) + args
+                compiled_fn, tc = _compile(fn, *args)
+                t = _best(lambda: _block(compiled_fn(*args)), min_time)
                 metric = "rollout_steps_per_s" if pname == "rollout" else f"{pname}_states_per_s"
-                rec.add(name, "dynamo", variant, dtype, B, metric, count / t, form=form, layout=layout)
-                rec.add(name, "dynamo", variant, dtype, B, f"{pname}_compile_s", tc, form=form, layout=layout)
+                rec.add(name, "dynamo", variant, dtype, B, metric, count / t, form=form_name, layout=layout)
+                rec.add(name, "dynamo", variant, dtype, B, f"{pname}_compile_s", tc, form=form_name, layout=layout)
         # gradient of a rollout loss with respect to every parameter
         if "grad" not in pipes or sharded or (quick and variant != "jacobian"):
             continue
@@ -380,22 +377,22 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         if layout == "batch_last":
             q, qd = q.T, qd.T
         x0 = jnp.concatenate([q, qd], axis=0 if layout == "batch_last" else 1)
-        roll = _fast._rollout_fn(model, form, layout, grad_steps, False, False, 2)
-        loss = lambda pp: jnp.sum(roll(pp, x0, jnp.asarray(dt, dtype))[0] ** 2)  # noqa: E731
-        g = jax.grad(loss)  # of the published parameters (the trigonometric form's coefficients in the graph)
-        compiled, tc = _compile(g, p_published)
-        t = _best(lambda: _block(compiled(p_published)), min_time, min_reps=1)
-        extra = dict(form=form, layout=layout, steps=grad_steps)
+        roll = rollout_program(model, form, layout, grad_steps, False, False, 2)
+        # of the published parameters (the trigonometric form's coefficients in the graph)
+        loss = lambda pp: jnp.sum(roll(form.prepare(model, pp), x0, jnp.asarray(dt, dtype))[0] ** 2)  # noqa: E731
+        g = jax.grad(loss)
+        compiled_fn, tc = _compile(g, p_published)
+        t = _best(lambda: _block(compiled_fn(p_published)), min_time, min_reps=1)
+        extra = dict(form=form_name, layout=layout, steps=grad_steps)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_s", t, **extra)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_compile_s", tc, **extra)
-        rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_peak_bytes", _peak_bytes(compiled), **extra)
+        rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_peak_bytes", _peak_bytes(compiled_fn), **extra)
 
 
 def _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes):
     import jax
     import jax.numpy as jnp
 
-    from dynamo import _fast
     from dynamo._core import fastdyn
 
     forms = _closed_form(name)
@@ -403,7 +400,7 @@ def _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes):
         return
     M_fn, b_fn = forms
     model, system, _ = _model(name)
-    p = _fast._params(model, None, dtype)
+    p = {k: jnp.asarray(v, dtype) for k, v in system.params.items()}
     n = system.n_dof
     qdd = lambda pp, a, b: fastdyn.cholesky_solve(M_fn(a, pp), -b_fn(a, b, pp))  # noqa: E731
     for B in batches:

@@ -27,11 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamo import _fast
 from dynamo._core import engine, trigpoly
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo._core.sharding import Devices, shard_batched
-from dynamo._simulate import _simulation_form
+from dynamo._forms import Engine, FormData, Trigonometric, trig_plan
+from dynamo._simulate import simulation_form
 from dynamo.errors import InputError, ParameterError
 from dynamo.systems import IdentificationSpec, System
 
@@ -62,24 +62,24 @@ def _spec(system: System) -> IdentificationSpec:
     return system.identification
 
 
-def _regressor_form(system: System) -> str:
+def regressor_form(system: System):
     """The trigonometric form where it applies with traced parameters (π is traced under
     ``jacfwd``; plans of at most 64 terms, e.g. the PHANToM's 10), else the engine. The
     trigonometric τ(π) samples L on its grid once per call (not per state) and is far
     cheaper to compile than the engine's Hessian, also when differentiated again along
     the trajectory (excitation design)."""
-    return _simulation_form(system, "auto", traced=True)
+    return simulation_form(system, "auto", traced=True)
 
 
 def _tau_of_pi(system: System, params, q, qd, qdd):
     spec = _spec(system)
-    form = _regressor_form(system)
+    form = regressor_form(system)
 
     def tau(pi):
         p = spec.to_params(pi, params)
-        if form == "engine":
+        if form == Engine():
             return engine.inverse_dynamics(system.lagrangian, q, qd, qdd, p, system.force)
-        return _fast._tau(system, form, q, qd, qdd, _fast._prepare(system, form, p))
+        return form.inverse_dynamics(system, form.prepare(system, p), q, qd, qdd)
 
     return tau
 
@@ -95,7 +95,7 @@ def _coefficient_map(system: System, items) -> Tuple[np.ndarray, np.ndarray]:
     they are, ``c(π) = c0 + K π``, at the other parameters ``items`` (concrete, sorted
     ``(name, value)`` pairs). p + 1 evaluations of the cached concrete sampler: c(0) and
     c(e_j) − c(0)."""
-    spec, tp = _spec(system), _fast.trig_plan(system)
+    spec, tp = _spec(system), trig_plan(system)
     params = dict(items)
     dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
     p = len(spec.names)
@@ -117,7 +117,7 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
     Exact when τ is affine in π (``τ = Y π + τ₀``, tested). ``params`` fixes every parameter
     that is not part of π (default: the published values).
 
-    Where the trigonometric form applies (:func:`_regressor_form`) and ``params`` are
+    Where the trigonometric form applies (:func:`regressor_form`) and ``params`` are
     concrete, ``Y = (∂τ/∂c) K`` with the coefficients' affine map ``c = c0 + K π``
     (:func:`_coefficient_map`, once per parameter set) and τ linear in c: no derivative
     of L is compiled at all. Otherwise ``jax.jacfwd`` of τ(π).
@@ -125,13 +125,13 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
     raw = params
     params = system.check_params(params)
     spec = _spec(system)
-    form = _regressor_form(system)
+    form = regressor_form(system)
     raw = system.params if raw is None else raw
-    if form in _fast.TRIG_FORMS and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
+    if isinstance(form, Trigonometric) and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
         dtype = jnp.result_type(q)
         c0, K = _coefficient_map(system, param_items(raw))
         p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
-        Y = jax.jacfwd(lambda c: _fast._tau(system, form, q, qd, qdd, {**p, _fast._TRIG_KEY: c}))(
+        Y = jax.jacfwd(lambda c: form.inverse_dynamics(system, FormData(p, c), q, qd, qdd))(
             jnp.asarray(c0, dtype)) @ jnp.asarray(K, dtype)
         if system.force is not None:  # −∂(passive force)/∂π
             pi = spec.from_params(params).astype(dtype)

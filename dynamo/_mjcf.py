@@ -131,14 +131,14 @@ def rigid_body_model_of(system, params: Optional[Mapping[str, Any]] = None) -> d
       DynamoError: the system's module has no ``rigid_body_model`` (not a rigid serial system).
     """
     from dynamo import systems
-    from dynamo.systems import _REGISTRY
 
     system = systems.load(system) if isinstance(system, str) else system
-    module = importlib.import_module(_REGISTRY.get(system.name, system.lagrangian.__module__))
+    registered = system.name in systems.names()
+    module = importlib.import_module(systems.module_name(system.name) if registered else system.lagrangian.__module__)
     builder = getattr(module, "rigid_body_model", None)
     if builder is None:
         exportable = [n for n in systems.names()
-                      if hasattr(importlib.import_module(_REGISTRY[n]), "rigid_body_model")]
+                      if hasattr(importlib.import_module(systems.module_name(n)), "rigid_body_model")]
         raise DynamoError(
             f"system {system.name!r} has no rigid-body description (rigid_body_model in "
             f"{module.__name__}), so it cannot be exported to MJCF; exportable systems: "

@@ -9,23 +9,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamo import _fast
 from dynamo._core import engine
 from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import as_array, is_concrete, is_concrete_tree
+from dynamo._forms import FORM_NAMES, Engine, Form, FormData, Trigonometric, auto, resolve
 from dynamo.errors import InputError, NonFiniteStateError
 from dynamo.systems import System
+from dynamo.systems.serial_arm import SerialArm
 
 Array = jax.Array
 Policy = Callable[[Array, Array, Any], Array]
 
-__all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS", "SIMULATE_FORMS"]
+__all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS", "SIMULATE_FORMS",
+           "simulation_form"]
 
-#: The ``form`` of :func:`simulate`'s q̈ (see :mod:`dynamo.fast`): ``"engine"`` (Hessian of L,
-#: the straightforward path), ``"linearized"``, ``"trigonometric"``,
-#: ``"trigonometric_compact"``, or ``"auto"``.
-SIMULATE_FORMS = ("auto", "engine", "linearized", "trigonometric", "trigonometric_compact")
+#: The form names :func:`simulate` accepts (an alias of :data:`dynamo.forms.FORM_NAMES`; a
+#: :class:`dynamo.forms.Form` object works too). ``"jacobian"`` and ``"aba"`` need a rigid
+#: chain (a ``SerialArm``).
+SIMULATE_FORMS = FORM_NAMES
 
 
 class Trajectory(NamedTuple):
@@ -49,16 +51,19 @@ def _input(system: System, policy: Optional[Policy], t, x, policy_params):
     return jnp.asarray(policy(t, x, policy_params), x.dtype)
 
 
-def _rollout_one(system, policy, steps, save_every, method, form, params, policy_params, q0, qd0, t0, dt):
+def _rollout_one(model, policy, steps, save_every, method, form: Form, params, coefficients, policy_params,
+                 q0, qd0, t0, dt):
+    system = model.system if isinstance(model, SerialArm) else model
     n = system.n_dof
-    # no-op when the caller added the coefficients (concrete params); traced ones
-    # (batch_params, jax.grad) get them here, differentiably, once per rollout
-    params = _fast._prepare(system, form, params)
+    # concrete parameters come prepared (the coefficients computed once, before tracing);
+    # traced ones (batch_params, jax.grad) are prepared here, differentiably, once per rollout
+    data = form.prepare(model, params) if coefficients is None and isinstance(form, Trigonometric) else \
+        FormData(params, coefficients)
 
     def vector_field(t, x):
         q, qd = x[:n], x[n:]
         u = _input(system, policy, t, x, policy_params)
-        return jnp.concatenate([qd, _fast._qdd(system, form, q, qd, u, params)])
+        return jnp.concatenate([qd, form.forward_dynamics(model, data, q, qd, u)])
 
     def inner(carry, _):
         t, x = carry
@@ -78,22 +83,22 @@ def _rollout_one(system, policy, steps, save_every, method, form, params, policy
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
-def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, policy_params,
-             q0, qd0, t0, dt):
+def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, coefficients,
+             policy_params, q0, qd0, t0, dt):
     fn = functools.partial(_rollout_one, system, policy, steps, save_every, method, form)
     if batch_states or batch_params:
-        in_axes = (0 if batch_params else None, None, 0 if batch_states else None,
+        in_axes = (0 if batch_params else None, None, None, 0 if batch_states else None,
                    0 if batch_states else None, None, None)
         fn = jax.vmap(fn, in_axes=in_axes)
-    return fn(params, policy_params, q0, qd0, t0, dt)
+    return fn(params, coefficients, policy_params, q0, qd0, t0, dt)
 
 
 @functools.lru_cache(maxsize=64)
 def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params):
     """One function object per static configuration (so a sharded compile is reused)."""
-    def fn(params, policy_params, q0, qd0, t0, dt):
+    def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
         return _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params,
-                        params, policy_params, q0, qd0, t0, dt)
+                        params, coefficients, policy_params, q0, qd0, t0, dt)
 
     return fn
 
@@ -126,7 +131,8 @@ def simulate(
     ``policy_params`` or the initial state works.
 
     Args:
-      system: a :class:`~dynamo.systems.System`.
+      system: a :class:`~dynamo.systems.System` (a user's own: ``dynamo.System(L,
+        q_names=(...), params={...})``), or a ``SerialArm`` (a rigid chain read from MJCF).
       q0, qd0: ``(n,)`` or ``(B, n)`` initial state (a batch is vmapped).
       dt: step, s. steps: number of RK4 steps (a multiple of ``save_every``).
       params: parameter dict (default: the system's published values). With
@@ -143,7 +149,8 @@ def simulate(
         :func:`dynamo.sharding.batch_mesh`); ``None`` runs on the default device. The
         result equals the unsharded one (bit-identical, or within one ulp where XLA
         vectorises the per-device batch shape differently); any batch size works.
-      form: how q̈ is computed, one of ``SIMULATE_FORMS``. ``"auto"`` (default) takes a
+      form: how q̈ is computed: a :class:`dynamo.forms.Form` or its name (``SIMULATE_FORMS``).
+        ``"auto"`` (default) takes a
         trigonometric form of :mod:`dynamo.fast` where it applies (natural Lagrangians of
         rigid bodies: the PHANToM; for plans of more than 64 terms, such as the C-arm's, its
         compact program; with traced or batched parameters only plans of at most 64 terms)
@@ -155,6 +162,12 @@ def simulate(
     Returns:
       :class:`Trajectory` with ``q, qd: (*batch, T, n)``, ``u: (*batch, T, m)``.
     """
+    model = system
+    if isinstance(system, SerialArm):
+        system = system.system
+    if not isinstance(system, System):
+        raise InputError(f"simulate needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
+                         "dynamo.System(L, q_names=(...), params={...})")
     n = system.n_dof
     q0 = as_array(q0, "q0", (n,), batch=None)
     qd0 = as_array(qd0, "qd0", (n,), batch=None, dtype=q0.dtype)
@@ -169,7 +182,7 @@ def simulate(
     if method not in TABLEAUS:
         raise InputError(f"method must be one of {', '.join(TABLEAUS)}, got {method!r}")
     params_in = params
-    params = system.check_params(params) if batch_params else system._params(params)
+    params = system.check_params(params) if batch_params else system.one_state_params(params)
     batch_states = q0.ndim == 2
     if batch_params:
         sizes = {jnp.shape(v)[0] if jnp.ndim(v) else None for v in params.values()}
@@ -181,12 +194,14 @@ def simulate(
     dtype = q0.dtype
     # the caller's values decide (check_params makes tracers of constants under a jit)
     traced = batch_params or not is_concrete_tree(system.params if params_in is None else params_in)
-    form = _simulation_form(system, form, traced)
+    form = simulation_form(model, form, traced)
     if policy is not None:
         _check_policy(system, policy, policy_params, dtype)
+    coefficients = None
+    if not traced and isinstance(form, Trigonometric):  # concrete: computed once, cached
+        raw = system.params if params_in is None else params_in
+        coefficients = form.prepare(model, {k: np.asarray(raw[k], dtype) for k in params}).coefficients
     params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
-    if not traced:  # concrete: the coefficients are computed once, cached, and constants
-        params = _fast._with_concrete_coefficients(system, form, params, params_in)
     dt = jnp.asarray(dt, dtype)
     t0 = jnp.asarray(t0, dtype)
 
@@ -196,11 +211,11 @@ def simulate(
             raise InputError("devices= shards a batch: give q0, qd0 of shape (B, n) or batch_params=True")
 
     def run(q_start, qd_start, t_start, n_steps):
-        fn = _rollout_fn(system, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params)
-        args = (params, policy_params, q_start, qd_start, t_start, dt)
+        fn = _rollout_fn(model, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params)
+        args = (params, coefficients, policy_params, q_start, qd_start, t_start, dt)
         if devices is None:
             return fn(*args)
-        return shard_batched(fn, args, (batch_params, False, batch_states, batch_states, False, False), devices)
+        return shard_batched(fn, args, (batch_params, False, False, batch_states, batch_states, False, False), devices)
 
     if progress and is_concrete(q0):
         from tqdm.auto import tqdm
@@ -229,17 +244,16 @@ def simulate(
     return Trajectory(t=t, q=q, qd=qd, u=u)
 
 
-def _simulation_form(system: System, form: str, traced: bool) -> str:
-    if not isinstance(form, str) or form not in SIMULATE_FORMS:
-        raise InputError(f"form must be one of {', '.join(SIMULATE_FORMS)}, got {form!r}")
+def simulation_form(model, form, traced: bool) -> Form:
+    """The :class:`~dynamo.forms.Form` :func:`simulate` uses for ``form`` (a name, a Form or
+    ``"auto"``): ``auto`` takes :func:`dynamo.forms.auto`'s choice where that is a
+    trigonometric form (the compact program for large plans: the C-arm, the 6-DOF reference
+    arm's 971 terms) or a rigid-chain form, else the engine (the continuum robots, the
+    flexible-joint manipulator; ``traced``: parameters traced or batched)."""
     if form == "auto":
-        auto = _fast._form(system, "auto", qdd_only=True, params=_fast._TRACED if traced else None)
-        # dynamo.fast's choice where a trigonometric form applies (the compact program for
-        # large plans: the C-arm, the 6-DOF reference arm's 971 terms), else the engine
-        return auto if auto in _fast.TRIG_FORMS else "engine"
-    if form in _fast.TRIG_FORMS:
-        _fast.trig_plan(system)  # InputError when the form does not apply
-    return form
+        chosen = auto(model, forward_dynamics_only=True, traced=traced)
+        return chosen if isinstance(chosen, Trigonometric) or isinstance(model, SerialArm) else Engine()
+    return resolve(model, form, forward_dynamics_only=True, traced=traced)
 
 
 def _positive_finite_scalar(x) -> bool:

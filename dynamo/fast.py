@@ -1,7 +1,7 @@
-"""Fast batched dynamics and RK4 rollouts: ``dynamo.fast.dynamics``, ``forward_dynamics``,
-``rollout`` … with a ``form`` (``"engine"``, ``"linearized"``, ``"jacobian"``, ``"aba"``,
-``"trigonometric"``, ``"trigonometric_compact"``, ``"auto"``) and a
-``layout`` (``"batch_first"`` or ``"batch_last"``). See :mod:`dynamo._fast`.
+"""Fast batched dynamics and RK4 rollouts of a model (a System or a rigid chain) in a chosen
+form and batch layout: ``dynamo.fast.dynamics``, ``mass_matrix``, ``forward_dynamics``,
+``inverse_dynamics``, ``rollout`` … See :mod:`dynamo._fast`; the forms are in
+:mod:`dynamo.forms`.
 
 The trigonometric forms' plans are kept across processes in the folder that the environment
 variable ``DYNAMO_PLAN_CACHE`` (:data:`PLAN_CACHE_ENV`) names, when it is set
@@ -11,7 +11,6 @@ from dynamo._fast import (  # noqa: F401
     FORMS,
     LAYOUTS,
     PLAN_CACHE_ENV,
-    TRIG_FORMS,
     default_plan_cache,
     dynamics,
     forward_dynamics,
@@ -20,9 +19,8 @@ from dynamo._fast import (  # noqa: F401
     mass_matrix,
     rollout,
     rollout_function,
+    trig_plan,
 )
-from dynamo._core.fastdyn import UNROLL_MAX, cholesky_solve  # noqa: F401
 
-__all__ = ["FORMS", "LAYOUTS", "PLAN_CACHE_ENV", "TRIG_FORMS", "default_plan_cache", "dynamics", "forward_dynamics", "inverse_dynamics", "inverse_dynamics_function",
-           "mass_matrix", "rollout",
-           "rollout_function", "cholesky_solve", "UNROLL_MAX"]
+__all__ = ["FORMS", "LAYOUTS", "PLAN_CACHE_ENV", "default_plan_cache", "dynamics", "forward_dynamics",
+           "inverse_dynamics", "inverse_dynamics_function", "mass_matrix", "rollout", "rollout_function", "trig_plan"]

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from jax.scipy.linalg import cho_factor, cho_solve
 
+from dynamo._core.fastdyn import cholesky_solve
 import dynamo
 from dynamo import errors, fast, systems
 from dynamo.systems import serial_arm
@@ -22,6 +23,8 @@ from dynamo.systems import serial_arm
 REL = 1e-12
 ARM6 = os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks", "models", "arm6.xml")
 B = 6
+
+TRIG_FORMS = ("trigonometric", "trigonometric_compact")
 
 
 def _rel(a, ref):
@@ -104,14 +107,14 @@ def test_inverse_dynamics_every_form():
         ref = jax.vmap(s.inverse_dynamics)(q, qd, qdd)
         for form in ("auto", "engine", "linearized", "trigonometric", "trigonometric_compact"):
             assert _rel(fast.inverse_dynamics(s, q, qd, qdd, form=form), ref) <= REL, (s.name, form)
-        for form in fast.TRIG_FORMS:
+        for form in TRIG_FORMS:
             got = fast.inverse_dynamics(s, q.T, qd.T, qdd.T, form=form, layout="batch_last")
             assert got.shape == (n, B) and _rel(got.T, ref) <= REL, (s.name, form)
         tau = jax.jit(fast.inverse_dynamics_function(s))
         assert _rel(tau(q[0], qd[0], qdd[0]), ref[0]) <= REL
         back = fast.forward_dynamics(s, q, qd, ref, form="engine")
         assert _rel(back, qdd) <= 1e-10  # through M⁻¹: the condition number of M
-    with pytest.raises(errors.InputError, match=r"qdd must have shape \(n,\) or \(B, n\) with n = 3"):
+    with pytest.raises(errors.InputError, match=r"qdd must have shape \(3,\) or \(\.\.\., 3\)"):
         fast.inverse_dynamics(systems.load("phantom"), jnp.zeros(3), jnp.zeros(3), jnp.zeros(2))
 
 
@@ -128,7 +131,7 @@ def test_batch_last_with_a_passive_force_written_for_one_state():
     rng = np.random.default_rng(12)
     q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (2, 2))) for _ in range(3))  # B = n = 2
     ref = jax.vmap(coupled.forward_dynamics)(q, qd, u)
-    for form in ("linearized", *fast.TRIG_FORMS):
+    for form in ("linearized", *TRIG_FORMS):
         assert _rel(fast.forward_dynamics(coupled, q, qd, u, form=form), ref) <= REL, form
         assert _rel(fast.forward_dynamics(coupled, q.T, qd.T, u.T, form=form, layout="batch_last").T, ref) <= REL, form
         tau = fast.inverse_dynamics(coupled, q.T, qd.T, ref.T, form=form, layout="batch_last").T
@@ -148,7 +151,7 @@ def test_published_and_explicit_parameters():
     q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (B, 3))) for _ in range(3))
     heavier = {**s.params, "mbe": 2.0 * s.params["mbe"], "l2": 1.1 * s.params["l2"]}
     ref_heavy = fast.forward_dynamics(s, q, qd, u, heavier, form="engine")
-    for form in ("engine", "linearized", *fast.TRIG_FORMS):
+    for form in ("engine", "linearized", *TRIG_FORMS):
         default = fast.forward_dynamics(s, q, qd, u, form=form)
         assert np.array_equal(fast.forward_dynamics(s, q, qd, u, dict(s.params), form=form), default), form
         assert _rel(fast.forward_dynamics(s, q, qd, u, heavier, form=form), ref_heavy) <= REL, form
@@ -167,8 +170,8 @@ def test_unrolled_cholesky(n):
     M = jnp.asarray(A @ np.swapaxes(A, 1, 2) + n * np.eye(n))
     r = jnp.asarray(rng.normal(size=(4, n)))
     ref = jax.vmap(lambda a, c: cho_solve(cho_factor(a, lower=True), c))(M, r)
-    assert _rel(jax.vmap(fast.cholesky_solve)(M, r), ref) <= REL
-    assert _rel(fast.cholesky_solve(jnp.moveaxis(M, 0, -1), r.T).T, ref) <= REL  # batch-last
+    assert _rel(jax.vmap(cholesky_solve)(M, r), ref) <= REL
+    assert _rel(cholesky_solve(jnp.moveaxis(M, 0, -1), r.T).T, ref) <= REL  # batch-last
 
 
 @pytest.fixture(scope="module")
@@ -239,7 +242,7 @@ def test_bad_input_is_one_line(arm6):
         fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), form="hessian")
     with pytest.raises(errors.InputError, match="layout must be one of"):
         fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), layout="soa")
-    with pytest.raises(errors.InputError, match=r"shape \(n,\) or \(n, B\)"):
+    with pytest.raises(errors.InputError, match=r"shape \(6,\) or \(6, B\) \(batch_last"):
         fast.dynamics(arm6, jnp.zeros((4, 6)), jnp.zeros((4, 6)), layout="batch_last")
     with pytest.raises(errors.InputError, match="steps must be a positive integer"):
         fast.rollout(arm6, jnp.zeros(6), jnp.zeros(6), dt=1e-3, steps=0)

@@ -249,6 +249,6 @@ def test_regressor_paths_match_the_closed_form():
     concrete = identify.stacked_regressor(pend, q, qd, qdd)
     traced = jax.jit(lambda p: identify.stacked_regressor(pend, q, qd, qdd, p))(dict(pend.params))
     engine_path = identify.stacked_regressor(quartic, q, qd, qdd)
-    assert dynamo._identify._regressor_form(quartic) == "engine"
+    assert dynamo.forms.auto(quartic, traced=True) == dynamo.forms.Linearized()  # no plan: engine path
     for Y in (concrete, traced, engine_path):
         np.testing.assert_allclose(np.asarray(Y), expected, rtol=1e-13, atol=1e-13)

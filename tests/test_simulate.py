@@ -199,9 +199,10 @@ def test_simulate_auto_gradient_and_parameter_batch_match_the_engine():
 
 def test_simulate_bad_form(phantom):
     q0 = jnp.zeros(3)
-    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, trigonometric, trigonometric_compact, got 'fast'"):
+    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, jacobian, aba, trigonometric, trigonometric_compact or a dynamo.forms.Form, got 'fast'"):
         dynamo.simulate(phantom, q0, q0, dt=1e-3, steps=10, form="fast")
     # the particle's V = −x⁴ is not of degree ≤ 2: the trigonometric form refuses it, auto falls back
     with pytest.raises(InputError, match="form 'trigonometric' does not apply to 'runaway'"):
         dynamo.simulate(_runaway(), jnp.zeros(1), jnp.zeros(1), dt=1e-3, steps=10, form="trigonometric")
-    assert dynamo._simulate._simulation_form(_runaway(), "auto", False) == "engine"
+    form, why = dynamo.forms.auto(_runaway(), forward_dynamics_only=True, explain=True)
+    assert form == dynamo.forms.Linearized() and "does not apply" in why

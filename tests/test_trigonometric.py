@@ -12,15 +12,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dynamo import errors, fast, systems
+import dynamo
+from dynamo import errors, fast, forms, systems
 from dynamo._core import trigpoly
-from dynamo import _fast
-from dynamo._fast import trig_plan
+from dynamo.fast import trig_plan
 from dynamo.published import phantom as pub_phantom
 from dynamo.systems import System
 
 REL = 1e-12
 B = 8
+
+TRIG_FORMS = ("trigonometric", "trigonometric_compact")
 
 
 def _rel(a, ref):
@@ -38,7 +40,7 @@ def case(request):
     return s, q, qd, u, M, b, qdd
 
 
-@pytest.mark.parametrize("form", fast.TRIG_FORMS)
+@pytest.mark.parametrize("form", TRIG_FORMS)
 def test_dynamics_and_qdd_match_engine_both_layouts(case, form):
     """Both evaluations of the plan (every term written out; compact dense products)."""
     s, q, qd, u, M, b, qdd = case
@@ -86,7 +88,7 @@ def test_phantom_rollout_and_its_derivative_match_engine():
     rng = np.random.default_rng(4)
     q0, qd0 = (jnp.asarray(rng.uniform(-1, 1, (4, 3))) for _ in range(2))
     ref = fast.rollout(s, q0, qd0, dt=1e-3, steps=20, form="engine", save=True)
-    for form in fast.TRIG_FORMS:  # batch_first: the compact program runs transposed, batch-last
+    for form in TRIG_FORMS:  # batch_first: the compact program runs transposed, batch-last
         out = fast.rollout(s, q0, qd0, dt=1e-3, steps=20, form=form, save=True)
         for a, r in zip(out, ref):
             assert _rel(a, r) <= REL, form
@@ -132,7 +134,7 @@ def test_prismatic_coordinate_gets_the_polynomial_basis():
     q = jnp.asarray(rng.uniform(-3, 3, (B, 2)))  # x well outside the nodes (±0.5 m)
     qd = jnp.asarray(rng.uniform(-2, 2, (B, 2)))
     Me, be = fast.dynamics(s, q, qd, form="engine")
-    for form in fast.TRIG_FORMS:  # the compact form's derivatives of x and x² too
+    for form in TRIG_FORMS:  # the compact form's derivatives of x and x² too
         M, b = fast.dynamics(s, q, qd, form=form)
         assert _rel(M, Me) <= REL and _rel(b, be) <= REL, form
 
@@ -182,7 +184,7 @@ def test_plan_kept_across_processes(tmp_path, monkeypatch):
     assert np.array_equal(trigpoly.checked_coefficients(found, _cart_pole, params, cache_dir=str(tmp_path)), coef)
 
 
-@pytest.mark.parametrize("form", fast.TRIG_FORMS)
+@pytest.mark.parametrize("form", TRIG_FORMS)
 def test_float32_inputs(form):
     s = systems.load("phantom")
     q, qd = (np.random.default_rng(7).uniform(-2, 2, (B, 3)) for _ in range(2))
@@ -209,13 +211,17 @@ def test_auto_picks_trigonometric_where_it_applies():
     more coordinates than the plan may sample); with traced parameters, linearized for a
     plan as large as the C-arm's. auto's q̈ is the engine's."""
     phantom, carm, continuum, flexpar = (systems.load(n) for n in ("phantom", "carm", "continuum", "flexpar"))
-    assert _fast._form(phantom, "auto", qdd_only=True) == "trigonometric"
-    assert trig_plan(carm).n_terms > _fast.AUTO_TRIG_COMPACT_ABOVE_TERMS >= trig_plan(phantom).n_terms
-    assert _fast._form(carm, "auto") == "trigonometric_compact"
-    assert _fast._form(continuum, "auto") == "linearized"  # its plan is refused
-    assert _fast._form(flexpar, "auto") == "linearized"  # 8 coordinates: 5⁸ · 37 samples, not tried
-    assert _fast._form(carm, "auto", params=_fast._TRACED) == "linearized"
-    assert _fast._form(phantom, "auto", params=_fast._TRACED) == "trigonometric"
+    auto = dynamo.forms.auto
+    assert auto(phantom, forward_dynamics_only=True) == forms.Trigonometric()
+    assert trig_plan(carm).n_terms > forms.AUTO_TRIG_COMPACT_ABOVE_TERMS >= trig_plan(phantom).n_terms
+    assert auto(carm) == forms.Trigonometric(compact=True)
+    form, why = auto(continuum, explain=True)
+    assert form == forms.Linearized() and "does not apply" in why  # its plan is refused
+    form, why = auto(flexpar, explain=True)
+    assert form == forms.Linearized() and "not tried" in why  # 8 coordinates: 5⁸ · 37 samples
+    assert auto(carm, traced=True) == forms.Linearized()
+    assert auto(phantom, traced=True) == forms.Trigonometric()
+    assert str(auto(phantom)) == "trigonometric" and auto(phantom) == forms.get("trigonometric")
     rng = np.random.default_rng(9)
     q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
     assert _rel(fast.forward_dynamics(phantom, q, qd, u), fast.forward_dynamics(phantom, q, qd, u, form="engine")) <= REL
@@ -225,8 +231,11 @@ def test_first_use_inside_a_users_jit():
     """The plan and the coefficients are concrete work: built on first use even when that use
     is being traced by the caller's jit (caches emptied to make this the first use)."""
     s = systems.load("phantom")
-    for cache in (_fast.trig_plan, _fast._trig_coefficients_cached, _fast._auto_lagrangian_form):
+    from dynamo import _forms
+
+    for cache in (_forms.trig_plan, _forms._concrete_coefficients, _forms._lagrangian_choice):
         cache.cache_clear()
+    s = dynamo.System(s.lagrangian, q_names=s.q_names, params=s.params, name="phantom_copy")  # no compiled programs yet
     rng = np.random.default_rng(10)
     q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
     got = jax.jit(lambda a, b, c: fast.forward_dynamics(s, a, b, c, form="trigonometric"))(q, qd, u)
@@ -241,8 +250,8 @@ def test_rollout_loop_state_holds_no_hoisted_coefficients():
     import re
 
     s = systems.load("phantom")
-    p = _fast._prepare(s, "trigonometric", _fast._params(s, None, jnp.float64))
-    run = _fast._rollout_fn(s, "trigonometric", "batch_first", 5, False, False, 2)
+    run = fast.rollout_function(s, steps=5, form="trigonometric")
+    p = {k: jnp.asarray(v, jnp.float64) for k, v in s.params.items()}
     text = jax.jit(run).lower(p, jnp.zeros((4, 2 * s.n_dof)), jnp.asarray(1e-3)).compile().as_text()
     states = [line.split(" = ", 1)[1].split(" while(")[0] for line in text.splitlines() if " while(" in line]
     assert states, "no while loop in the compiled rollout"

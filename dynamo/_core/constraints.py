@@ -61,7 +61,7 @@ def constrained_forward_dynamics(
     ``λ`` enters as ``+Aᵀλ`` on the right of ``M q̈ + b = Q``. Requires ``A`` of full row
     rank (otherwise the constraint forces are not unique and the Cholesky factor is NaN).
     """
-    engine._check_state(q, qd)
+    engine.check_state(q, qd)
     rhs = engine.generalized_force(q, qd, u, params, force, input_map) - engine.bias(L, q, qd, params)
     M = engine.mass_matrix(L, q, qd, params)
     A = constraint_jacobian(phi, q, params)

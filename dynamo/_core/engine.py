@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 
-def _check_state(q: Array, qd: Array) -> None:
+def check_state(q: Array, qd: Array) -> None:
     # Shapes are static under jit/vmap, so this runs at trace time and costs nothing.
     if jnp.ndim(q) != 1:
         raise ValueError(
@@ -66,7 +66,7 @@ def momentum(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
 
     Shapes: ``q, qd: (n,)`` → ``(n,)``.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     return jax.grad(L, argnums=1)(q, qd, params)
 
 
@@ -76,7 +76,7 @@ def mass_matrix(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
     Shapes: ``q, qd: (n,)`` → ``(n, n)``, symmetric. For a natural Lagrangian M does not
     depend on ``qd``; it is still an argument so that any ``L`` can be used.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     return jax.jacfwd(jax.grad(L, argnums=1), argnums=1)(q, qd, params)
 
 
@@ -86,7 +86,7 @@ def bias(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
     Computed without forming C or M: one JVP of ``∂L/∂q̇`` along ``q̇`` plus one gradient.
     Shapes: ``q, qd: (n,)`` → ``(n,)``.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     dL_dqd = lambda q_: jax.grad(L, argnums=1)(q_, qd, params)  # noqa: E731
     _, dp_dt_at_zero_qdd = jax.jvp(dL_dqd, (q,), (qd,))
     dL_dq = jax.grad(L, argnums=0)(q, qd, params)
@@ -99,7 +99,7 @@ def gravity(L: Lagrangian, q: Array, params: Any) -> Array:
     Shapes: ``q: (n,)`` → ``(n,)``.
     """
     qd = jnp.zeros_like(q)
-    _check_state(q, qd)
+    check_state(q, qd)
     return -jax.grad(L, argnums=0)(q, qd, params)
 
 
@@ -109,7 +109,7 @@ def mass_matrix_dot(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
     Shapes: ``q, qd: (n,)`` → ``(n, n)``. (Exact for natural Lagrangians, where M does not
     depend on q̇.)
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     return jax.jvp(lambda q_: mass_matrix(L, q_, qd, params), (q,), (qd,))[1]
 
 
@@ -123,7 +123,7 @@ def coriolis_matrix(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
 
     Shapes: ``q, qd: (n,)`` → ``(n, n)``.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     mdot = mass_matrix_dot(L, q, qd, params)
     jac_p_q = jax.jacfwd(jax.grad(L, argnums=1), argnums=0)(q, qd, params)
     return 0.5 * (mdot + jac_p_q - jac_p_q.T)
@@ -178,7 +178,7 @@ def inverse_dynamics(
 
     Shapes: ``q, qd, qdd: (n,)`` → ``(n,)``.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     if jnp.shape(qdd) != jnp.shape(q):
         raise ValueError(f"qdd must have shape {jnp.shape(q)}, got {jnp.shape(qdd)}")
     dL_dqd = lambda q_, qd_: jax.grad(L, argnums=1)(q_, qd_, params)  # noqa: E731
@@ -204,7 +204,7 @@ def forward_dynamics(
     Shapes: ``q, qd: (n,)``, ``u: (m,)`` or ``(n,)`` (see :func:`generalized_force`)
     → ``(n,)``.
     """
-    _check_state(q, qd)
+    check_state(q, qd)
     rhs = generalized_force(q, qd, u, params, force, input_map) - bias(L, q, qd, params)
     M = mass_matrix(L, q, qd, params)
     return cho_solve(cho_factor(M, lower=True), rhs)
@@ -212,7 +212,7 @@ def forward_dynamics(
 
 def energy(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
     """Energy function ``E = q̇·∂L/∂q̇ − L`` (= T + V for a natural system). Scalar."""
-    _check_state(q, qd)
+    check_state(q, qd)
     val, p = jax.value_and_grad(L, argnums=1)(q, qd, params)
     return jnp.dot(qd, p) - val
 

@@ -63,7 +63,7 @@ def _pad_rows(x, total):
 
 
 @functools.lru_cache(maxsize=64)
-def _sharded(fn, mesh, batched):
+def sharded_program(fn, mesh, batched):
     specs = tuple(PartitionSpec(AXIS) if b else PartitionSpec() for b in batched)
     # check_vma=False: the per-device program is an ordinary vmapped function (scans with
     # replicated initial carries, e.g. RK stages); no collectives are involved
@@ -98,7 +98,7 @@ def shard_batched(fn: Callable, args: Sequence[Any], batched: Sequence[bool], de
     total = -(-size // n_dev) * n_dev
     padded = [jax.tree_util.tree_map(lambda x: _pad_rows(jnp.asarray(x), total), a) if b else a
               for a, b in zip(args, batched)]
-    out = _sharded(fn, mesh, batched)(*padded)
+    out = sharded_program(fn, mesh, batched)(*padded)
     if total == size:
         return out  # stays sharded over the devices
     return jax.tree_util.tree_map(lambda x: x[:size], out)

@@ -12,7 +12,7 @@ from typing import Dict, Tuple
 from dynamo.errors import UnknownSystemError
 from dynamo.systems._system import IdentificationSpec, System
 
-__all__ = ["System", "IdentificationSpec", "load", "names"]
+__all__ = ["System", "IdentificationSpec", "load", "names", "module_name"]
 
 # name -> module defining `SYSTEM`
 _REGISTRY: Dict[str, str] = {
@@ -29,6 +29,14 @@ _CACHE: Dict[str, System] = {}
 def names() -> Tuple[str, ...]:
     """Names of the registered systems, sorted."""
     return tuple(sorted(_REGISTRY))
+
+
+def module_name(name: str) -> str:
+    """The module that defines the registered system ``name`` (e.g. for its rigid-body
+    description); ``UnknownSystemError`` for an unknown name."""
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise UnknownSystemError(f"unknown system {name!r}; known systems: {', '.join(names())}")
+    return _REGISTRY[name]
 
 
 def load(name: str) -> System:

@@ -8,9 +8,10 @@ from typing import Any, Callable, Mapping, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from dynamo._core import engine
 from dynamo._core.validation import as_array, check_params
+from dynamo.errors import InputError
 
 Array = jax.Array
 
@@ -60,15 +61,26 @@ class IdentificationSpec:
         return IdentificationSpec(names, to_params, from_params, physical, physical_inverse, note, projection)
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
+@dataclasses.dataclass(frozen=True, eq=False, init=False)
 class System:
-    """A mechanical system defined by its Lagrangian.
+    """A mechanical system defined by its Lagrangian: the way in for a user's own robot.
 
-    Attributes:
-      name: registry name, e.g. ``"phantom"``.
-      q_names: names of the generalized coordinates, in the source paper's order.
+        import dynamo, jax.numpy as jnp
+
+        def L(q, qd, p):                       # a pendulum: T - V (J)
+            return 0.5 * p["m"] * p["l"] ** 2 * qd[0] ** 2 + p["m"] * 9.81 * p["l"] * jnp.cos(q[0])
+
+        pendulum = dynamo.System(L, q_names=("phi",), params={"m": 1.0, "l": 0.5})
+        pendulum.mass_matrix([0.3])             # (1, 1)
+        pendulum.forward_dynamics(q, qd, tau)   # q, qd, tau: (n,) or (..., n)
+
+    Args / attributes:
       lagrangian: pure function ``L(q (n,), qd (n,), params: dict) -> scalar`` (J).
-      params: the published parameter values, SI units, keyed by the paper's symbols.
+      q_names: names of the generalized coordinates (n of them); checked against
+        ``lagrangian`` at construction (it must accept ``q`` of that length and return a
+        scalar).
+      params: the parameter values, SI units (default: none).
+      name: a name for reports and errors (default ``"system"``).
       param_units: unit of each parameter (strings, for reports).
       force: optional passive generalized force ``(q, qd, params) -> (n,)`` (damping…).
       input_map: optional actuation map ``(q, params) -> B (n, m)``; without one the input
@@ -80,9 +92,16 @@ class System:
       identification: optional :class:`IdentificationSpec` (which parameters enter τ
         linearly, and a physically consistent parametrization of them).
 
+    The older positional order ``System(name, q_names, lagrangian, params, ...)`` is still
+    accepted (a first argument that is a string is the name).
+
     Systems are hashable by identity, so they can be static arguments of ``jax.jit``.
-    The methods below validate their inputs (shape, dtype, finiteness, parameter keys)
-    and then call the engine; they act on one state — batch with ``jax.vmap``.
+    The dynamics methods check their input (shape, dtype, finiteness, parameter keys) and
+    then run one compiled program (:func:`dynamo.compiled`): a repeat call compiles
+    nothing, also for new parameter values. They take one state ``(n,)`` or any leading
+    batch ``(..., n)`` and return matching shapes; ``form=`` picks the algorithm
+    (:mod:`dynamo.forms`; default ``"auto"``). They work inside ``jit``, ``vmap``,
+    ``grad`` and ``jvp``.
     """
 
     name: str
@@ -97,10 +116,80 @@ class System:
     sample_q: Optional[Callable[..., Array]] = None
     identification: Optional[IdentificationSpec] = None
 
+    def __init__(self, *args, **kwargs):
+        if args and isinstance(args[0], str):  # the older order: (name, q_names, lagrangian, params, ...)
+            order = ("name", "q_names", "lagrangian", "params", "param_units", "force", "input_map",
+                     "positive_params", "description", "sample_q", "identification")
+        else:
+            order = ("lagrangian", "q_names", "params", "name", "param_units", "force", "input_map",
+                     "positive_params", "description", "sample_q", "identification")
+        if len(args) > len(order):
+            raise TypeError(f"System takes at most {len(order)} positional arguments, got {len(args)}")
+        given = dict(zip(order, args))
+        dup = sorted(set(given) & set(kwargs))
+        if dup:
+            raise TypeError(f"System got multiple values for {', '.join(dup)}")
+        given.update(kwargs)
+        unknown = sorted(set(given) - set(order))
+        if unknown:
+            raise TypeError(f"System got unexpected argument(s) {', '.join(unknown)}")
+        for f in ("lagrangian", "q_names"):
+            if f not in given:
+                raise InputError(f"System needs {f}: System(L, q_names=(...), params={{...}})")
+        values = dict(name="system", params={}, param_units={}, force=None, input_map=None, positive_params=(),
+                      description="", sample_q=None, identification=None)
+        values.update(given)
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
+        for k, v in values.items():
+            set_(k, v)
+        self.__post_init__()
+
     def __post_init__(self):
+        if not isinstance(self.name, str):
+            raise InputError(f"System name must be a string, got {type(self.name).__name__}")
+        if isinstance(self.q_names, str) or not all(isinstance(n, str) for n in self.q_names) or not self.q_names:
+            raise InputError(f"q_names must be a non-empty sequence of coordinate names (strings), got {self.q_names!r}")
+        if not callable(self.lagrangian):
+            raise InputError(f"lagrangian must be a function L(q, qd, params) -> scalar, got "
+                             f"{type(self.lagrangian).__name__}")
+        if not isinstance(self.params, Mapping):
+            raise InputError(f"params must be a mapping of name to value, got {type(self.params).__name__}")
         object.__setattr__(self, "q_names", tuple(self.q_names))
         object.__setattr__(self, "params", types.MappingProxyType(dict(self.params)))
         object.__setattr__(self, "param_units", types.MappingProxyType(dict(self.param_units)))
+        object.__setattr__(self, "positive_params", tuple(self.positive_params))
+        self._check_lagrangian()
+
+    def _check_lagrangian(self) -> None:
+        # abstractly first (no FLOPs): L must take q, qd of len(q_names) and return a scalar
+        n = self.n_dof
+        x = jax.ShapeDtypeStruct((n,), jnp.result_type(float))
+        where = f"on q, qd of shape ({n},) (q_names has {n} name(s): {', '.join(self.q_names)})"
+        try:
+            out = jax.eval_shape(self.lagrangian, x, x, dict(self.params))
+        except KeyError as err:
+            raise InputError(f"system {self.name!r}: the Lagrangian reads parameter {err}, which params "
+                             f"lacks (has: {', '.join(sorted(self.params)) or 'none'})") from None
+        except Exception as err:  # noqa: BLE001  (any failure of the user's function)
+            first = (str(err).splitlines() or [type(err).__name__])[0][:200]
+            raise InputError(f"system {self.name!r}: the Lagrangian fails {where}: {type(err).__name__}: {first}"
+                             ) from None
+        if getattr(out, "shape", None) != ():
+            raise InputError(f"system {self.name!r}: the Lagrangian must return a scalar {where}, got shape "
+                             f"{getattr(out, 'shape', type(out).__name__)}")
+        # JAX clamps a static index past the end (q[1] of a (1,) array reads q[0]), so a
+        # q_names one short passes the abstract check: NumPy states index strictly
+        probe = np.full(n, 0.1, np.float32)  # float32: no truncation warnings without x64
+        try:
+            self.lagrangian(probe, probe, dict(self.params))
+        except (IndexError, ValueError) as err:
+            if isinstance(err, ValueError) and "unpack" not in str(err):
+                return
+            first = (str(err).splitlines() or [type(err).__name__])[0][:200]
+            raise InputError(f"system {self.name!r}: the Lagrangian indexes past the state {where}: "
+                             f"{type(err).__name__}: {first}") from None
+        except Exception:  # noqa: BLE001  (L may need JAX arrays, e.g. q.at[...]: the abstract check stands)
+            return
 
     # -- metadata -----------------------------------------------------------------
     @property
@@ -126,15 +215,59 @@ class System:
         """Validated parameter dict (default: the published values)."""
         return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params)
 
-    def _params(self, params) -> dict:
-        # the one-state methods: a concrete value must have its reference shape (no batch axis)
+    def one_state_params(self, params) -> dict:
+        """:meth:`check_params` for one state: a concrete value must have its reference shape
+        (no batch axis)."""
         return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
                             exact_shape=True)
 
-    def _host_params(self, params, dtype) -> dict:
-        # compiled programs' arguments (dynamo.fast): concrete values as NumPy arrays of dtype
+    def host_params(self, params, dtype) -> dict:
+        """:meth:`check_params` for arguments of compiled programs: concrete values as NumPy
+        arrays of ``dtype`` (no dispatch per value), tracers passed through."""
         return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
                             dtype=dtype, as_numpy=True)
+
+    # -- dynamics: one state (n,) or a batch (..., n), compiled once -----------------
+    def _evaluate(self, quantity, params, form, named, forward_dynamics_only=False):
+        from dynamo._compiled import evaluate  # the compiled layer (it imports this module)
+
+        return evaluate(self, quantity, named, params, form, forward_dynamics_only=forward_dynamics_only)
+
+    def mass_matrix(self, q, qd=None, params=None, *, form="auto") -> Array:
+        """M(q) ``(..., n, n)`` (kg, kg m²); ``qd`` is ignored (M depends on q only)."""
+        return self._evaluate("mass_matrix", params, form, (("q", q),))
+
+    def bias(self, q, qd, params=None, *, form="auto") -> Array:
+        """C(q, q̇) q̇ + G(q) ``(..., n)``."""
+        return self._evaluate("bias", params, form, (("q", q), ("qd", qd)))
+
+    def gravity(self, q, params=None, *, form="auto") -> Array:
+        """G(q) ``(..., n)``."""
+        return self._evaluate("gravity", params, form, (("q", q),))
+
+    def coriolis_matrix(self, q, qd, params=None) -> Array:
+        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric)."""
+        return self._evaluate("coriolis_matrix", params, "engine", (("q", q), ("qd", qd)))
+
+    def passive_force(self, q, qd, params=None) -> Array:
+        """The system's passive non-conservative force (zeros if it has none) ``(n,)``."""
+        q, qd = self._state(q, qd)
+        if self.force is None:
+            return jnp.zeros_like(q)
+        return self.force(q, qd, self.one_state_params(params))
+
+    def inverse_dynamics(self, q, qd, qdd, params=None, *, form="auto") -> Array:
+        """Generalized actuation force τ = M q̈ + b − passive force ``(..., n)``."""
+        return self._evaluate("inverse_dynamics", params, form, (("q", q), ("qd", qd), ("qdd", qdd)))
+
+    def forward_dynamics(self, q, qd, u, params=None, *, form="auto") -> Array:
+        """q̈ ``(..., n)`` under input ``u`` ``(..., m)`` (τ itself when there is no input map)."""
+        return self._evaluate("forward_dynamics", params, form, (("q", q), ("qd", qd), ("u", u, self.n_inputs)),
+                              forward_dynamics_only=True)
+
+    def energy(self, q, qd, params=None) -> Array:
+        """Energy q̇·∂L/∂q̇ − L (J), shape ``(...)``."""
+        return self._evaluate("energy", params, "engine", (("q", q), ("qd", qd)))
 
     def _state(self, q, qd=None):
         n = self.n_dof
@@ -144,54 +277,3 @@ class System:
         qd = as_array(qd, "qd", (n,))
         dtype = jnp.result_type(q, qd)
         return q.astype(dtype), qd.astype(dtype)
-
-    # -- dynamics (one state) -----------------------------------------------------
-    def mass_matrix(self, q, qd=None, params=None) -> Array:
-        """M(q) ``(n, n)``."""
-        q = self._state(q)
-        q, qd = self._state(q, jnp.zeros_like(q) if qd is None else qd)
-        return engine.mass_matrix(self.lagrangian, q, qd, self._params(params))
-
-    def bias(self, q, qd, params=None) -> Array:
-        """C(q, q̇) q̇ + G(q) ``(n,)``."""
-        q, qd = self._state(q, qd)
-        return engine.bias(self.lagrangian, q, qd, self._params(params))
-
-    def gravity(self, q, params=None) -> Array:
-        """G(q) ``(n,)``."""
-        return engine.gravity(self.lagrangian, self._state(q), self._params(params))
-
-    def coriolis_matrix(self, q, qd, params=None) -> Array:
-        """Christoffel C(q, q̇) ``(n, n)``."""
-        q, qd = self._state(q, qd)
-        return engine.coriolis_matrix(self.lagrangian, q, qd, self._params(params))
-
-    def passive_force(self, q, qd, params=None) -> Array:
-        """The system's passive non-conservative force (zeros if it has none) ``(n,)``."""
-        q, qd = self._state(q, qd)
-        if self.force is None:
-            return jnp.zeros_like(q)
-        return self.force(q, qd, self._params(params))
-
-    def inverse_dynamics(self, q, qd, qdd, params=None) -> Array:
-        """Generalized actuation force τ = M q̈ + b − passive force ``(n,)``."""
-        q, qd = self._state(q, qd)
-        qdd = as_array(qdd, "qdd", (self.n_dof,), dtype=q.dtype)
-        return engine.inverse_dynamics(self.lagrangian, q, qd, qdd, self._params(params), self.force)
-
-    def forward_dynamics(self, q, qd, u, params=None) -> Array:
-        """q̈ ``(n,)`` under input ``u`` ``(m,)`` (τ itself when there is no input map)."""
-        q, qd = self._state(q, qd)
-        u = as_array(u, "u", (self.n_inputs,), dtype=q.dtype)
-        return engine.forward_dynamics(
-            self.lagrangian, q, qd, u, self._params(params), self.force, self.input_map
-        )
-
-    def energy(self, q, qd, params=None) -> Array:
-        """Energy q̇·∂L/∂q̇ − L (J), scalar."""
-        q, qd = self._state(q, qd)
-        return engine.energy(self.lagrangian, q, qd, self._params(params))
-
-    # -- unchecked kernels for hot loops (inputs already validated) --------------------
-    def _qdd(self, q, qd, u, params) -> Array:
-        return engine.forward_dynamics(self.lagrangian, q, qd, u, params, self.force, self.input_map)

@@ -145,7 +145,7 @@ def _sections(q):
     return d, k, starts
 
 
-def _per_section(x, s):
+def section_values(x, s):
     """Section-wise values ``x (3,)`` shaped to broadcast against ``s (3, ...)``."""
     return x.reshape((3,) + (1,) * (s.ndim - 1))
 
@@ -194,10 +194,10 @@ def slice_velocities(q: Array, qd: Array, n_nodes: int = N_NODES):
     d, k, starts = _sections(q)
 
     def tangent_fn(s):
-        return _tangent((_per_section(starts, s) + s) * _per_section(k, s))
+        return _tangent((section_values(starts, s) + s) * section_values(k, s))
 
     def point_fn(s):
-        return arc(_per_section(starts, s) + s, _per_section(k, s))
+        return arc(section_values(starts, s) + s, section_values(k, s))
 
     return mochiyama_suzuki_velocities(d, tangent_fn, point_fn, qd[:3], qd[3:], n_nodes)
 

@@ -41,7 +41,7 @@ from dynamo.systems.continuum import (
     PARAMS,
     Q_NAMES,
     UNITS,
-    _per_section,
+    section_values,
     arc,
     mochiyama_suzuki_velocities,
     sample_q,
@@ -97,13 +97,13 @@ def slice_velocities(q: Array, qd: Array, n_nodes: int = N_NODES_CC):
     angle_before, base = _section_frames(q)
 
     def tangent_fn(s):
-        angle = _per_section(angle_before, s) + _per_section(k, s) * s
+        angle = section_values(angle_before, s) + section_values(k, s) * s
         return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
 
     def point_fn(s):
-        local = arc(s, _per_section(k, s))
+        local = arc(s, section_values(k, s))
         b = base.reshape((3,) + (1,) * (s.ndim - 1) + (2,))
-        return b + _rotate(_per_section(angle_before, s), local)
+        return b + _rotate(section_values(angle_before, s), local)
 
     strain_rate = qd[:3] / d
     turn_rate = qd[3:] + k * strain_rate

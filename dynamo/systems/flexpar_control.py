@@ -282,7 +282,7 @@ def initial_state(plant, p_plant):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2, 3))
-def _rollout(plant, model, steps, save_every, X0, gains, p_plant, p_model, dt, baumgarte, period, threshold):
+def closed_loop_rollout(plant, model, steps, save_every, X0, gains, p_plant, p_model, dt, baumgarte, period, threshold):
     L = stiff_linear_part(p_plant, p_model, X0.dtype)
     coeffs = etdrk4_coefficients(L, dt)
 
@@ -376,7 +376,7 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
     X0 = initial_state(plant, p_plant)
     e0 = desired_trajectory(0.0, period)[0] - fp.task_coordinates(theta0, p_plant)
     X0s = jax.vmap(lambda g, on: X0.at[19:22].set(jnp.where(on, preloaded_integral(e0, g), 0.0)))(gains, preload)
-    fn = jax.vmap(lambda x0, g, pm: _rollout(plant, plant, steps, save_every, x0, g, p_plant, pm, dt,
+    fn = jax.vmap(lambda x0, g, pm: closed_loop_rollout(plant, plant, steps, save_every, x0, g, p_plant, pm, dt,
                                              baumgarte, period, singularity_threshold))
     Xs, errs, margins, cons, halted_at, why = fn(X0s, gains, p_models)
     t = dt * save_every * jnp.arange(Xs.shape[1])

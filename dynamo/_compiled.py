@@ -1,0 +1,327 @@
+"""A system's compiled dynamics: one object per (model, form, dtype) holding the prepared
+data and the compiled programs that every public entry point calls into (public as
+:func:`dynamo.compiled`).
+
+The ``System`` methods, :mod:`dynamo.fast` and ``dynamo bench`` all reach a model's M, bias,
+q̈ and τ through :func:`compiled`, so the data flows one way and the cache lives here:
+
+* the programs are ``jax.jit`` functions whose arguments are the form's
+  :class:`~dynamo.forms.FormData` (the parameters and, for the trigonometric forms, their
+  coefficients) and the states, so new parameter values compile nothing; a repeat call with
+  the same shapes and dtype compiles nothing either;
+* the published parameters' data is prepared once per object;
+* the objects are held per model in a ``WeakKeyDictionary`` and refer to their model
+  weakly, so a user's system (and the closures in it) is let go when the user drops it.
+
+States may carry any leading batch shape: ``q (..., n)`` (``layout="batch_first"``, the
+default) or ``q (n, B)`` (``layout="batch_last"``, structure of arrays: the rigid-chain and
+trigonometric forms then run on the stack as broadcast products, without ``vmap``).
+"""
+
+from __future__ import annotations
+
+import functools
+import threading
+import warnings
+import weakref
+from typing import Any, Mapping, Optional, Tuple, Union
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dynamo._core import engine
+from dynamo._core.validation import is_concrete, is_concrete_tree
+from dynamo._forms import Form, FormData, resolve, system_of
+from dynamo.errors import InputError
+
+Array = jax.Array
+
+__all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "state_arrays", "warn_float32"]
+
+LAYOUTS = ("batch_first", "batch_last")
+
+_QUANTITIES = ("mass_matrix", "bias", "gravity", "coriolis_matrix", "forward_dynamics", "inverse_dynamics",
+               "energy", "mass_matrix_and_bias")
+
+
+class _ModelGone(RuntimeError):
+    pass
+
+
+def warn_float32(dtype) -> None:
+    """Warn (once per call site, Python's default filter) when float64 input is computed in
+    float32 because ``jax_enable_x64`` is off."""
+    warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
+                  "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=4)
+
+
+def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
+    """Check the states ``(name, value)`` (or ``(name, value, size)`` for an array whose
+    state axis is not n long, e.g. an input ``u (..., m)``) of one model: real floating,
+    finite where concrete, ``(..., n)`` (batch_first) or ``(n, B)`` (batch_last), the same
+    batch shape. Returns the arrays (NumPy where they came from the host: no dispatch is
+    spent on them) and their common dtype. One-line ``InputError`` otherwise."""
+    if layout not in LAYOUTS:
+        raise InputError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    s = system_of(model)
+    out, batch_shapes, wide = [], [], False
+    for entry in named:
+        name, x = entry[0], entry[1]
+        size = entry[2] if len(entry) > 2 else s.n_dof
+        if isinstance(x, (jax.Array, jax.core.Tracer)):
+            a = x
+        elif isinstance(x, (str, bytes)) or x is None:
+            raise InputError(f"{name} must be a numeric array of shape (..., {size}), got {type(x).__name__}")
+        else:
+            try:
+                a = np.asarray(x)
+            except (TypeError, ValueError):
+                raise InputError(f"{name} must be a numeric array, got {type(x).__name__}") from None
+        kind = np.dtype(a.dtype).kind
+        if kind == "b" or kind not in "iuf":
+            raise InputError(f"{name} must be a real floating-point array, got dtype {a.dtype}")
+        if kind in "iu":
+            a = a.astype(jnp.result_type(float))
+        if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
+            wide = True
+        axis = 0 if layout == "batch_last" else -1
+        if a.ndim < 1 or a.shape[axis] != size or (layout == "batch_last" and a.ndim > 2):
+            want = f"({size},) or ({size}, B)" if layout == "batch_last" else f"({size},) or (..., {size})"
+            what = (f"n = {size} coordinates {', '.join(s.q_names)}" if size == s.n_dof and name != "u"
+                    else f"{size} entries")
+            raise InputError(f"{name} must have shape {want} ({layout}; {what}), got {tuple(a.shape)}")
+        if is_concrete(a):
+            host = np.asarray(a)
+            if not np.isfinite(host).all():
+                bad = np.argwhere(~np.isfinite(host))[0].tolist()
+                raise InputError(f"{name} contains a non-finite value (NaN or inf) at index {bad}")
+        out.append(a)
+        batch_shapes.append(tuple(a.shape[1:]) if layout == "batch_last" else tuple(a.shape[:-1]))
+    if len(set(batch_shapes)) != 1:
+        shapes = ", ".join(f"{e[0]} {tuple(np.shape(a))}" for e, a in zip(named, out))
+        raise InputError(f"{', '.join(e[0] for e in named)} must have the same batch shape, got {shapes}")
+    dtype = jnp.dtype(jax.dtypes.canonicalize_dtype(jnp.result_type(*[a.dtype for a in out])))
+    if wide:
+        warn_float32(dtype)
+    return out, dtype
+
+
+def evaluate(model, quantity: str, named, params=None, form: Union[str, Form] = "auto", *,
+             layout: str = "batch_first", forward_dynamics_only: bool = False):
+    """Check the states ``named`` (see :func:`state_arrays`), pick the compiled dynamics of
+    their dtype and ``form`` and run the program of ``quantity``: the path of every
+    ``System`` method and :mod:`dynamo.fast` call."""
+    arrays, dtype = state_arrays(model, layout, *named)
+    traced = params is not None and not is_concrete_tree(params)
+    dyn = compiled(model, form, dtype, forward_dynamics_only=forward_dynamics_only, traced=traced)
+    data = dyn.prepare(params)
+    return dyn.program(quantity, layout)(data, *[_as(a, dtype) for a in arrays])
+
+
+def batched(fn, form: Form, model, layout: str, ndim: int, uses_forces: bool = True):
+    """Map a one-state function over the batch of the given layout (see the module
+    docstring). A system's passive force and input map are written for one state, so a
+    form runs natively on a batch-last stack only where it applies neither (a force like
+    ``qd @ D`` would silently mix states)."""
+    if ndim == 1:
+        return fn
+    s = system_of(model)
+    native = form.native_batch_last and (not uses_forces or not form.applies_forces
+                                         or (s.force is None and s.input_map is None))
+    if layout == "batch_first":
+        def flat(*xs):  # any leading batch shape: flattened to one axis, restored after
+            lead = xs[0].shape[:-1]
+            flat_xs = [x.reshape((-1, x.shape[-1])) for x in xs]
+            if native and form.name == "trigonometric_compact":
+                # the compact program runs transposed, as its native batch-last program: the
+                # C-arm's rollout ~2x the vmapped one (docs/performance.md)
+                out = jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), fn(*(x.T for x in flat_xs)))
+            else:
+                out = jax.vmap(fn)(*flat_xs)
+            return jax.tree_util.tree_map(lambda y: y.reshape(lead + y.shape[1:]), out)
+
+        return flat
+    if native:
+        return fn  # broadcast over the trailing batch axis natively
+    return jax.vmap(fn, in_axes=-1, out_axes=-1)
+
+
+class CompiledDynamics:
+    """One model's dynamics in one :class:`~dynamo.forms.Form` and one float dtype, compiled.
+
+    Get one with :func:`compiled` (cached; do not construct directly). Every method takes
+    states of shape ``(n,)`` or ``(..., n)`` (``layout="batch_first"``) or ``(n, B)``
+    (``layout="batch_last"``), and ``params`` (default: the model's published values), and
+    returns arrays of the matching shape in this object's dtype. Each call runs one compiled
+    program: a repeat call with the same shapes compiles nothing, whatever the parameter
+    values. Works inside a caller's ``jit``, ``vmap``, ``grad`` and ``jvp``.
+    """
+
+    def __init__(self, model, form: Form, dtype):
+        self._model = weakref.ref(model)
+        self.form = form
+        self.dtype = jnp.dtype(dtype)
+        self._published: Optional[FormData] = None
+        self._lock = threading.Lock()
+        self._programs = {}
+
+    def __repr__(self) -> str:
+        m = self._model()
+        return f"CompiledDynamics({system_of(m).name if m is not None else '<gone>'!r}, {self.form.name}, {self.dtype.name})"
+
+    @property
+    def model(self):
+        m = self._model()
+        if m is None:
+            raise _ModelGone("the model of this CompiledDynamics was garbage-collected")
+        return m
+
+    # -- data -------------------------------------------------------------------------
+    def prepare(self, params: Optional[Mapping[str, Any]] = None) -> FormData:
+        """The form's :class:`~dynamo.forms.FormData` at ``params`` (checked; default: the
+        published values, prepared once and kept)."""
+        if params is None:
+            if self._published is None:
+                with jax.ensure_compile_time_eval():  # constants, also when first called under a user's jit
+                    data = self._prepare(None)
+                    data = jax.tree_util.tree_map(lambda v: jax.device_put(np.asarray(v, self.dtype)), data)
+                self._published = data
+            return self._published
+        return self._prepare(params)
+
+    def _prepare(self, params):
+        s = system_of(self.model)
+        p = s.host_params(params, self.dtype)
+        if not is_concrete_tree(p):
+            p = {k: jnp.asarray(v, self.dtype) for k, v in p.items()}
+        return self.form.prepare(self.model, p)
+
+    # -- programs ---------------------------------------------------------------------
+    def program(self, quantity: str, layout: str = "batch_first"):
+        """The jitted ``(data, *states) -> result`` program of ``quantity`` (one of
+        ``mass_matrix``, ``bias``, ``gravity``, ``coriolis_matrix``, ``forward_dynamics``,
+        ``inverse_dynamics``, ``energy``, ``mass_matrix_and_bias``) in ``layout``."""
+        key = (quantity, layout)
+        prog = self._programs.get(key)
+        if prog is None:
+            if quantity not in _QUANTITIES:
+                raise InputError(f"quantity must be one of {', '.join(_QUANTITIES)}, got {quantity!r}")
+            with self._lock:
+                prog = self._programs.get(key) or jax.jit(_program(self._model, self.form, quantity, layout))
+                self._programs[key] = prog
+        return prog
+
+    def _call(self, quantity, layout, params, *named):
+        arrays, _ = state_arrays(self.model, layout, *named)
+        data = self.prepare(params)
+        return self.program(quantity, layout)(data, *[_as(a, self.dtype) for a in arrays])
+
+    def mass_matrix(self, q, params=None, *, layout: str = "batch_first") -> Array:
+        """M(q) ``(..., n, n)`` (batch_last: ``(n, n, B)``), kg, kg m²."""
+        return self._call("mass_matrix", layout, params, ("q", q))
+
+    def bias(self, q, qd, params=None, *, layout: str = "batch_first") -> Array:
+        """``C(q, q̇) q̇ + G(q)`` ``(..., n)`` (N, N m)."""
+        return self._call("bias", layout, params, ("q", q), ("qd", qd))
+
+    def mass_matrix_and_bias(self, q, qd, params=None, *, layout: str = "batch_first") -> Tuple[Array, Array]:
+        """``(M, bias)`` from one program (shapes as :meth:`mass_matrix` and :meth:`bias`)."""
+        return self._call("mass_matrix_and_bias", layout, params, ("q", q), ("qd", qd))
+
+    def gravity(self, q, params=None, *, layout: str = "batch_first") -> Array:
+        """G(q) ``(..., n)``: the bias at rest."""
+        return self._call("gravity", layout, params, ("q", q))
+
+    def coriolis_matrix(self, q, qd, params=None, *, layout: str = "batch_first") -> Array:
+        """The Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric), by the engine
+        whatever the form."""
+        return self._call("coriolis_matrix", layout, params, ("q", q), ("qd", qd))
+
+    def forward_dynamics(self, q, qd, u, params=None, *, layout: str = "batch_first") -> Array:
+        """q̈ ``(..., n)`` under the input ``u`` (the generalized force when the system has no
+        input map; the rigid-chain forms take τ and have no passive force)."""
+        return self._call("forward_dynamics", layout, params, ("q", q), ("qd", qd), ("u", u))
+
+    def inverse_dynamics(self, q, qd, qdd, params=None, *, layout: str = "batch_first") -> Array:
+        """``τ = M q̈ + b − passive force`` ``(..., n)``."""
+        return self._call("inverse_dynamics", layout, params, ("q", q), ("qd", qd), ("qdd", qdd))
+
+    def energy(self, q, qd, params=None, *, layout: str = "batch_first") -> Array:
+        """``q̇·∂L/∂q̇ − L`` (J), shape ``(...)``, by the engine whatever the form."""
+        return self._call("energy", layout, params, ("q", q), ("qd", qd))
+
+
+def _as(a, dtype):
+    if isinstance(a, np.ndarray):
+        return a if a.dtype == dtype else a.astype(dtype)
+    return a if a.dtype == dtype else a.astype(dtype)
+
+
+def _program(model_ref, form: Form, quantity: str, layout: str):
+    """The function that ``jax.jit`` compiles: the model is read through its weak reference
+    at trace time only, so the compiled program does not keep it alive."""
+
+    def one_state(model, data):
+        s = system_of(model)
+        L = s.lagrangian
+        if quantity == "mass_matrix":
+            return lambda q: form.mass_matrix_and_bias(model, data, q, jnp.zeros_like(q))[0], False
+        if quantity == "bias":
+            return lambda q, qd: form.mass_matrix_and_bias(model, data, q, qd)[1], False
+        if quantity == "mass_matrix_and_bias":
+            return lambda q, qd: form.mass_matrix_and_bias(model, data, q, qd), False
+        if quantity == "gravity":
+            return lambda q: form.mass_matrix_and_bias(model, data, q, jnp.zeros_like(q))[1], False
+        if quantity == "forward_dynamics":
+            return lambda q, qd, u: form.forward_dynamics(model, data, q, qd, u), True
+        if quantity == "inverse_dynamics":
+            return lambda q, qd, qdd: form.inverse_dynamics(model, data, q, qd, qdd), True
+        if quantity == "coriolis_matrix":
+            return lambda q, qd: engine.coriolis_matrix(L, q, qd, data.params), None
+        return lambda q, qd: engine.energy(L, q, qd, data.params), None  # energy
+
+    def run(data, *states):
+        model = model_ref()
+        if model is None:
+            raise _ModelGone("the model of this program was garbage-collected")
+        fn, uses_forces = one_state(model, data)
+        if uses_forces is None:  # engine quantities: vmapped in either layout
+            if states[0].ndim == 1:
+                return fn(*states)
+            if layout == "batch_last":
+                return jax.vmap(fn, in_axes=-1, out_axes=-1)(*states)
+            lead = states[0].shape[:-1]
+            out = jax.vmap(fn)(*[x.reshape((-1, x.shape[-1])) for x in states])
+            return out.reshape(lead + out.shape[1:])
+        return batched(fn, form, model, layout, states[0].ndim, uses_forces)(*states)
+
+    return run
+
+
+_CACHE: "weakref.WeakKeyDictionary[Any, dict]" = weakref.WeakKeyDictionary()
+_CACHE_LOCK = threading.Lock()
+
+
+def compiled(model, form: Union[str, Form] = "auto", dtype=None, *, forward_dynamics_only: bool = False,
+             traced: bool = False) -> CompiledDynamics:
+    """The :class:`CompiledDynamics` of ``model`` in ``form`` and ``dtype`` (one object per
+    triple, kept while the model lives).
+
+    Args:
+      model: a :class:`~dynamo.systems.System` or a ``SerialArm``.
+      form: a form name, a :class:`~dynamo.forms.Form`, or ``"auto"``
+        (:func:`dynamo.forms.auto`, with ``forward_dynamics_only`` and ``traced``).
+      dtype: ``float32`` or ``float64`` (default: JAX's default float).
+    """
+    form = resolve(model, form, forward_dynamics_only=forward_dynamics_only, traced=traced)
+    dtype = jnp.dtype(jax.dtypes.canonicalize_dtype(jnp.result_type(float) if dtype is None else dtype))
+    if dtype.kind != "f":
+        raise InputError(f"dtype must be a floating-point type, got {dtype}")
+    with _CACHE_LOCK:
+        per_model = _CACHE.setdefault(model, {})
+        key = (form, dtype.name)
+        obj = per_model.get(key)
+        if obj is None:
+            obj = per_model[key] = CompiledDynamics(model, form, dtype)
+    return obj
