@@ -1,7 +1,7 @@
 """The ``dynamo`` command line.
 
     dynamo verify [SYSTEM ...] [--out DIR] [--states N]
-    dynamo run CONFIG.toml [--out DIR]
+    dynamo run CONFIG.toml [--out DIR] [--force]
     dynamo systems
     dynamo bench [--quick] [--systems S,..] [--batches B,..] [--dtypes float32,float64] [--out DIR]
 """
@@ -48,6 +48,8 @@ def _parser() -> argparse.ArgumentParser:
         "metrics.json, plots) atomically."))
     r.add_argument("config", metavar="CONFIG.toml")
     r.add_argument("--out", default=None, help="results folder (default: a new folder under runs/)")
+    r.add_argument("--force", action="store_true",
+                   help="replace an existing results folder --out, once the new run has finished")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     sub.add_parser("systems", help="list the registered systems")
@@ -94,9 +96,13 @@ def _bench(args) -> int:
 
 def _verify(args) -> int:
     from dynamo import verification
+    from dynamo.experiments._results import require
 
     if args.states < 1:
         raise DynamoError(f"--states must be a positive integer, got {args.states}")
+    require("matplotlib", "plot", "the report's plots")
+    if not args.systems or "carm" in args.systems:
+        require("mujoco", "mujoco", "the carm checks (against MuJoCo)", alternative="verify other systems")
     rows = verification.run(args.systems, n_states=args.states, seed=args.seed)
     print(verification.format_table(rows))
     paths = verification.write_report(rows, args.out)
@@ -107,7 +113,7 @@ def _verify(args) -> int:
 def _run(args) -> int:
     from dynamo.experiments import run_config
 
-    out = run_config(args.config, args.out, progress=not args.no_progress)
+    out = run_config(args.config, args.out, progress=not args.no_progress, force=args.force)
     print(f"results: {out}")
     return 0
 
@@ -123,7 +129,9 @@ def _systems(args) -> int:
 
 def _export_mjcf(args) -> int:
     from dynamo import _mjcf
+    from dynamo.experiments._results import require
 
+    require("mujoco", "mujoco", "MJCF exports")
     _mjcf.export_mjcf(args.system, args.out)
     print(f"mjcf: {args.out}")
     return 0

@@ -91,7 +91,8 @@ def small_run(tmp_path_factory):
 
 def test_run_writes_complete_results(small_run):
     tmp, _, out = small_run
-    assert sorted(os.listdir(out)) == ["config.json", "config.toml", "energy_drift.png", "metrics.json", "q.png"]
+    assert sorted(os.listdir(out)) == ["config.json", "config.toml", "energy_drift.png", "metrics.json", "q.png",
+                                       "trajectory.npz"]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n_rollouts"] == 4  # 2 sweep points (zip) x batch 2, one vmapped batch
     assert [p["values"] for p in metrics["points"]] == [
@@ -109,12 +110,38 @@ def test_run_is_reproducible(small_run):
     assert cli.main(["run", cfg, "--out", str(out2), "--no-progress"]) == 0
     assert (out / "metrics.json").read_bytes() == (out2 / "metrics.json").read_bytes()
     assert (out / "q.png").read_bytes() == (out2 / "q.png").read_bytes()
+    assert (out / "trajectory.npz").read_bytes() == (out2 / "trajectory.npz").read_bytes()
+
+
+def test_run_keeps_the_trajectories(small_run):
+    """trajectory.npz: t (T,), q, qd, u (P, B, T, n) with the sweep point axis first, and the
+    energy drift the metrics summarize."""
+    import numpy as np
+
+    _, _, out = small_run
+    with np.load(out / "trajectory.npz") as d:
+        assert set(d.files) == {"t", "q", "qd", "u", "energy_drift", "sweep_keys", "sweep_values"}
+        T = 200 // 10 + 1
+        assert d["t"].shape == (T,) and d["t"][-1] == pytest.approx(0.2)
+        for k in ("q", "qd", "u"):
+            assert d[k].shape == (2, 2, T, 3) and d[k].dtype == np.float64
+        assert d["energy_drift"].shape == (2, 2, T)
+        assert list(d["sweep_keys"]) == ["params.mbe", "initial.qd_max"]
+        np.testing.assert_array_equal(d["sweep_values"], [[0.2359, 0.5], [0.5, 1.0]])
+        # common random numbers: both points start at the same q0, q̇0 scaled by qd_max
+        np.testing.assert_array_equal(d["q"][0, :, 0], d["q"][1, :, 0])
+        np.testing.assert_allclose(d["qd"][1, :, 0], 2.0 * d["qd"][0, :, 0], rtol=1e-15)
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert float(d["energy_drift"].max()) == metrics["energy_drift_max"]
+        assert [float(d["energy_drift"][i].max()) for i in range(2)] == [
+            p["energy_drift_max"] for p in metrics["points"]]
 
 
 def test_refuses_to_overwrite(small_run, capsys):
     _, cfg, out = small_run
     assert cli.main(["run", cfg, "--out", str(out), "--no-progress"]) == 2
-    assert "already exists" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "already exists" in err and "use --force to replace it" in err and err.count("\n") == 1
 
 
 BAD_CONFIGS = [

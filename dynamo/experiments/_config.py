@@ -5,19 +5,26 @@ one line naming the file and the dotted key. A ``[sweep]`` table maps dotted key
 of values; ``sweep_mode = "zip"`` (default: lists of equal length, point i takes element i
 of every list) or ``"product"`` (every combination). Which keys may be swept is decided by
 the experiment (a swept value must not change the compiled program).
+
+A ``system`` value is resolved by :func:`resolve_system`: a registered name (``"phantom"``)
+or a user's system as ``"module:attribute"`` (``"my_robot:pendulum"``), imported from
+``sys.path`` and the config file's own folder.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import itertools
 import math
+import os
+import sys
 import tomllib
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
-from dynamo.errors import ConfigError
+from dynamo.errors import ConfigError, UnknownSystemError
 
-__all__ = ["Field", "load_config", "validate", "expand_sweep", "REQUIRED"]
+__all__ = ["Field", "load_config", "validate", "expand_sweep", "resolve_system", "REQUIRED"]
 
 REQUIRED = object()
 
@@ -170,3 +177,71 @@ def apply_point(cfg: Mapping[str, Any], keys, point) -> dict:
     for k, v in zip(keys, point):
         _set(out, k, v)
     return out
+
+
+def _import_user_module(module: str, folder: str):
+    """``importlib.import_module(module)`` with ``folder`` appended to ``sys.path`` meanwhile
+    (``sys.path`` keeps precedence, so a file beside the config cannot shadow an installed
+    module)."""
+    added = folder not in sys.path
+    if added:
+        sys.path.append(folder)
+        importlib.invalidate_caches()  # a module file written just now
+    try:
+        return importlib.import_module(module)
+    finally:
+        if added and folder in sys.path:
+            sys.path.remove(folder)
+
+
+def resolve_system(value: Any, path: str, key: str = "system"):
+    """The :class:`dynamo.System` that config ``path``'s ``key`` names.
+
+    ``value`` is a registered name (``dynamo.systems.load``) or ``"module:attribute"``:
+    ``module`` is imported from ``sys.path`` plus the config file's folder (so a
+    ``my_robot.py`` beside the TOML works) and ``attribute`` (dotted for nested objects)
+    must be a ``System`` or a zero-argument callable returning one. Every failure is a
+    one-line :class:`ConfigError` naming ``path``, ``key`` and what was expected.
+    """
+    from dynamo import systems
+    from dynamo.systems import System
+
+    where = f"{path}: '{key}'"
+    if not isinstance(value, str):
+        raise ConfigError(f"{where} must be a registered system name or 'module:attribute', got {value!r}")
+    if ":" not in value:
+        try:
+            return systems.load(value)
+        except UnknownSystemError as err:
+            raise ConfigError(f"{where}: {err} (or 'module:attribute' of a dynamo.System)") from None
+    module, _, attr = value.partition(":")
+    if not module or not attr or ":" in attr or not all(p.isidentifier() for p in module.split(".")) \
+            or not all(p.isidentifier() for p in attr.split(".")):
+        raise ConfigError(f"{where} must be 'module:attribute' (e.g. 'my_robot:pendulum'), got {value!r}")
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        mod = _import_user_module(module, folder)
+    except ModuleNotFoundError as err:
+        if err.name is not None and (module == err.name or module.startswith(err.name + ".")):
+            raise ConfigError(f"{where}: cannot import module {module!r} (searched sys.path and {folder})") from None
+        raise ConfigError(f"{where}: importing module {module!r} failed: {type(err).__name__}: {err}") from None
+    except Exception as err:  # the user's module raised while importing
+        msg = str(err).splitlines()[0] if str(err) else ""
+        raise ConfigError(f"{where}: importing module {module!r} failed: {type(err).__name__}: {msg}") from None
+    obj = mod
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"{where}: module {module!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    if not isinstance(obj, System) and callable(obj):
+        try:
+            obj = obj()
+        except Exception as err:
+            msg = str(err).splitlines()[0] if str(err) else ""
+            raise ConfigError(f"{where}: calling {value}() failed: {type(err).__name__}: {msg}") from None
+        if not isinstance(obj, System):
+            raise ConfigError(f"{where}: {value}() must return a dynamo.System, got {type(obj).__name__}")
+    if not isinstance(obj, System):
+        raise ConfigError(f"{where}: {value} must be a dynamo.System or a zero-argument callable "
+                          f"returning one, got {type(obj).__name__}")
+    return obj

@@ -4,19 +4,65 @@ A run writes into a hidden sibling ``.<name>.incomplete`` folder and renames it 
 name only when everything is written, so an interrupted run (crash, Ctrl-C, SIGKILL) never
 leaves a folder that looks complete; a rerun with the same ``--out`` replaces the stale
 incomplete folder and completes the run.
+
+An existing results folder is refused unless ``replace=True`` (``dynamo run --force``): the
+new results are still written in the hidden staging folder, and only when the run has
+finished is the old folder renamed aside (``.<name>.replaced``), the new one renamed in and
+the old one deleted. A run that fails leaves the old folder untouched. Only a folder that
+holds ``config.json`` (every ``dynamo run`` results folder does) is replaced, so that a
+mistyped ``--out`` cannot delete an unrelated folder.
+
+:func:`require` imports an optional dependency or raises a one-line :class:`DynamoError`
+naming the extra that installs it (``pip install 'dynamo[plot]'``).
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import importlib
 import json
 import os
 import shutil
-from typing import Any
+from typing import Any, Optional
 
-from dynamo.errors import ConfigError
+from dynamo.errors import ConfigError, DynamoError
 
-__all__ = ["ResultsDir", "default_out_dir", "to_jsonable"]
+__all__ = ["ResultsDir", "default_out_dir", "to_jsonable", "require", "pyplot", "EXTRAS"]
+
+#: The optional extras of ``pyproject.toml`` and what they are for (the subject of
+#: :func:`require`'s message).
+EXTRAS = {
+    "plot": "plots",
+    "progress": "progress bars",
+    "mujoco": "MuJoCo simulations and MJCF export",
+    "mjx": "MJX baselines",
+    "bench": "benchmarks",
+}
+
+
+def require(module: str, extra: str, what: Optional[str] = None, alternative: Optional[str] = None):
+    """Import and return ``module``, or raise a one-line :class:`DynamoError` naming the
+    extra that installs it, e.g. ``plots need matplotlib: pip install 'dynamo[plot]'``.
+
+    ``what`` (a plural noun phrase) says what needs it; default: :data:`EXTRAS`[extra].
+    ``alternative`` is appended as ``(or ...)``, e.g. ``"pass --no-progress"``.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        package = module.split(".")[0]
+        tail = f" (or {alternative})" if alternative else ""
+        raise DynamoError(
+            f"{what or EXTRAS.get(extra, extra)} need {package}: pip install 'dynamo[{extra}]'{tail}"
+        ) from None
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (:func:`require`: the
+    ``plot`` extra)."""
+    matplotlib = require("matplotlib", "plot")
+    matplotlib.use("Agg")
+    return require("matplotlib.pyplot", "plot")
 
 
 def default_out_dir(config_path: str, root: str = "runs") -> str:
@@ -45,13 +91,26 @@ class ResultsDir:
     >>> with ResultsDir("runs/x") as res:
     ...     res.write_json("metrics.json", {...}); res.savefig("q.png", fig)
     On a clean exit the folder appears at its final path; on an exception it is removed.
+    With ``replace=True`` an existing results folder (one holding ``marker``) is swapped
+    out on a clean exit and left untouched on an exception. ``force_option`` names the
+    command-line option that sets ``replace`` (for the "already exists" message).
     """
 
-    def __init__(self, final: str):
+    def __init__(self, final: str, replace: bool = False, marker: str = "config.json",
+                 force_option: Optional[str] = None):
         self.final = os.path.abspath(final)
+        self.replace = False  # True once an existing folder is to be swapped out on exit
         parent = os.path.dirname(self.final)
-        if os.path.exists(self.final):
-            raise ConfigError(f"output folder {final} already exists; choose another --out")
+        if os.path.lexists(self.final):
+            if not replace:
+                hint = f" or use {force_option} to replace it" if force_option else ""
+                raise ConfigError(f"output folder {final} already exists; choose another --out{hint}")
+            if os.path.islink(self.final) or not os.path.isdir(self.final):
+                raise ConfigError(f"output folder {final} exists and is not a folder; not replacing it")
+            if not os.path.isfile(os.path.join(self.final, marker)):
+                raise ConfigError(f"output folder {final} is not a dynamo results folder (no {marker}); "
+                                  "not replacing it")
+            self.replace = True
         try:
             os.makedirs(parent, exist_ok=True)
         except OSError as err:
@@ -80,9 +139,31 @@ class ResultsDir:
             shutil.rmtree(self.staging, ignore_errors=True)
             return False
         os.remove(os.path.join(self.staging, "INCOMPLETE"))
-        os.rename(self.staging, self.final)
+        if self.replace and os.path.lexists(self.final):
+            self._swap()
+        else:
+            os.rename(self.staging, self.final)
         self.path = self.final
         return False
+
+    def _swap(self) -> None:
+        """Old folder aside, new one in, old one deleted. If the new one cannot be renamed in,
+        the old one is put back and the new one removed (as for a failed run)."""
+        aside = os.path.join(os.path.dirname(self.final), f".{os.path.basename(self.final)}.replaced")
+        try:
+            if os.path.lexists(aside):  # left by a swap that was killed between its renames
+                shutil.rmtree(aside)
+            os.rename(self.final, aside)
+        except BaseException:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            raise
+        try:
+            os.rename(self.staging, self.final)
+        except BaseException:
+            os.rename(aside, self.final)
+            shutil.rmtree(self.staging, ignore_errors=True)
+            raise
+        shutil.rmtree(aside, ignore_errors=True)
 
     def file(self, name: str) -> str:
         return os.path.join(self.staging, name)
@@ -96,9 +177,18 @@ class ResultsDir:
         with open(self.file(name), "w") as f:
             f.write(text)
 
-    def savefig(self, name: str, fig) -> None:
-        import matplotlib.pyplot as plt
+    def write_npz(self, name: str, **arrays) -> None:
+        """Save ``arrays`` (NumPy or JAX arrays, numbers, lists of strings) as ``name``, an
+        uncompressed ``.npz`` (:func:`numpy.savez`; load with ``numpy.load``)."""
+        import numpy as np
 
+        if not name.endswith(".npz"):
+            raise ValueError(f"write_npz: name must end with .npz, got {name!r}")
+        with open(self.file(name), "wb") as f:  # a file object: savez adds no suffix
+            np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
+
+    def savefig(self, name: str, fig) -> None:
+        plt = pyplot()
         # A fixed metadata block keeps PNGs byte-identical between identical runs.
         fig.savefig(self.file(name), dpi=110, metadata={"Software": None})
         plt.close(fig)

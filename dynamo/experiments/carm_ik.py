@@ -234,10 +234,9 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
 
 
 def _histogram(results, per_point, solvers):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(len(solvers), 3, figsize=(11, 3.2 * len(solvers)), squeeze=False)
     for row, solver in zip(axes, solvers):

@@ -28,7 +28,9 @@ Config (TOML)::
     [params]                       # overrides of the published parameters (SI)
 
 Writes ``metrics.json``, ``max_torques.md`` (the table), ``trajectory.npz``,
-``torques.png``, ``joints.png``.
+``torques.png``, ``joints.png``. ``trajectory.npz`` (N samples): ``t (N,)`` s; ``q, qd, qdd
+(N, 6)``; ``u (N, 6)`` the joint torques τ (N for d1, N m for θ2..θ6; ``tau`` is the same
+array, its older name); ``gravity (N, 6)`` the part G(q); ``p (N, 3)`` the wrist position, m.
 """
 
 from __future__ import annotations
@@ -39,11 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamo import systems
 from dynamo._core import engine
 from dynamo._core.kinematics import vee
 from dynamo.errors import ConfigError
-from dynamo.experiments._config import Field, validate
+from dynamo.experiments._config import Field, resolve_system, validate
 from dynamo.systems import carm_kinematics
 
 #: Table 3.5: the rectangle's corners (mm, base frame) in the order visited (1, 2, ..., 8).
@@ -149,7 +150,7 @@ def torques_along(q, qd, qdd, params):
 def prepare(raw: dict, path: str) -> dict:
     """Validate everything before any work starts."""
     cfg = validate(raw, SCHEMA, path)
-    system = systems.load(cfg["system"])
+    system = resolve_system(cfg["system"], path)
     corners = cfg["corners_mm"]
     if len(corners) < 2 or any(
         not isinstance(c, list) or len(c) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in c)
@@ -229,7 +230,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
 
     results.write_json("metrics.json", metrics)
     results.write_text("max_torques.md", max_torque_table(metrics))
-    np.savez(results.file("trajectory.npz"), t=t, p=p, q=q, qd=qd, qdd=qdd, tau=tau, gravity=grav)
+    results.write_npz("trajectory.npz", t=t, p=p, q=q, qd=qd, qdd=qdd, u=tau, tau=tau, gravity=grav)
     _plots(results, system, t, q, tau, grav, cfg)
     return metrics
 
@@ -301,10 +302,9 @@ def max_torque_table(metrics) -> str:
 
 
 def _plots(results, system, t, q, tau, grav, cfg):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n_seg = len(cfg["corners_mm"]) - 1
     corners_t = np.arange(n_seg + 1) * cfg["duration_s"] / n_seg

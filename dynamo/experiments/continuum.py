@@ -34,8 +34,14 @@ Writes ``metrics.json`` (per system and sweep point: final state, range of every
 coordinate, min over time of the section lengths, energy balance residual
 ``max_t |E(t) − E(0) − W(t)| / max_t T(t)`` with the input work ``W = ∫ q̇·τ dt`` by the
 trapezoid rule on the saved samples), ``comparison.md`` (table of the final states),
-``q.png`` (the six coordinates over time), ``tau.png`` (the input) and
-``shapes_<system>.png`` (the backbone drawn at ``snapshots`` instants).
+``q.png`` (the six coordinates over time), ``tau.png`` (the input),
+``shapes_<system>.png`` (the backbone drawn at ``snapshots`` instants) and the rollouts as
+``trajectory.npz`` (S systems in the order of ``systems``, P sweep points, T saved samples):
+
+    t          (T,)           s
+    q, qd      (S, P, T, 6)   d_i (m), κ_i (1/m) and their rates
+    u          (S, P, T, 6)   the input τ(t)
+    systems    (S,)           the system names (strings)
 """
 
 from __future__ import annotations
@@ -44,11 +50,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dynamo import systems
 from dynamo._core import engine
 from dynamo._simulate import simulate
 from dynamo.errors import ConfigError
-from dynamo.experiments._config import Field, apply_point, expand_sweep, validate
+from dynamo.experiments._config import Field, apply_point, expand_sweep, resolve_system, validate
 from dynamo.systems import continuum as paper_model
 from dynamo.systems import continuum_cc as pcc_model
 
@@ -99,7 +104,7 @@ def prepare(raw: dict, path: str) -> dict:
     for name in names:
         if name not in BACKBONES:
             raise ConfigError(f"{path}: 'systems' entries must be among {sorted(BACKBONES)}, got {name!r}")
-    sys_objs = [systems.load(n) for n in names]
+    sys_objs = [resolve_system(n, path, "systems") for n in names]
     known = set(sys_objs[0].params)
     for k, v in cfg["params"].items():
         if k not in known:
@@ -199,6 +204,10 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
                     "steps": prepared["steps"], "q_names": list(prepared["systems"][0].q_names)})
     results.write_text("comparison.md", _table(metrics, points, keys))
     _plots(results, prepared["systems"], trajs, cfg, keys, points)
+    names = [s.name for s in prepared["systems"]]
+    results.write_npz("trajectory.npz", t=trajs[names[0]].t,
+                      **{k: np.stack([np.asarray(getattr(trajs[s], k)) for s in names]) for k in ("q", "qd", "u")},
+                      systems=np.asarray(names, dtype=str))
     results.write_json("metrics.json", metrics)
     return metrics
 
@@ -221,10 +230,9 @@ def _table(metrics, points, keys) -> str:
 
 
 def _plots(results, sys_list, trajs, cfg, keys, points):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     names = sys_list[0].q_names
     units = ["m"] * 3 + ["1/m"] * 3

@@ -24,8 +24,21 @@ reaches the leg-2 IK singularity, see docs/errata.md).
 Every (ω_o, condition) pair of one variant runs as ONE vmapped batch. Writes
 ``metrics.json`` (per-run peaks, steady-state errors, constraint drift, CT-1 deviation from
 the linear error dynamics of eq 3.39, the smallest singularity margin along the ideal
-response of eq 3.39), ``comparison.md`` (against Table 5.5 and eqs 5.169–5.174) and per-run
-plots ``<variant>_<CT>_w<ω>.png`` (task errors, motor torques, deflections).
+response of eq 3.39), ``comparison.md`` (against Table 5.5 and eqs 5.169–5.174), per-run
+plots ``<variant>_<CT>_w<ω>.png`` (task errors, motor torques, deflections) and the rollouts
+as ``trajectory.npz`` (R runs = variants × (ω_o, condition) in the order of
+``metrics["runs"]``, T saved samples; the closed-loop state X (22,) is θ (5), φ (3), θ̇ (5),
+φ̇ (3), T (3), ∫e (3); a halted run keeps its last state):
+
+    t               (T,)         s
+    q, qd           (R, T, 8)    θ1..θ5, φ1..φ3 and their rates
+    u               (R, T, 3)    the actuator torques T (X[..., 16:19], link side)
+    X               (R, T, 22)   the whole closed-loop state
+    error           (R, T, 3)    task error x_d − x (m, m, rad)
+    margin          (R, T, 3)    singularity margins (drive, ik_leg1, ik_leg2)
+    constraint      (R, T)       max |φ(q)|, m
+    halted_at       (R,)         first step past the singularity threshold (−1: none)
+    variant, condition (R,)      strings; omega_o (R,) rad/s
 """
 
 from __future__ import annotations
@@ -110,6 +123,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         "ideal_min_margin": "smallest singularity margin (and where: condition, t in s) along x_d - e_lin, with "
                             "e_lin the solution of eq 3.39 for the run's gains and integrator start: model-free",
     }, "runs": []}
+    saved = {k: [] for k in ("X", "error", "margin", "constraint", "halted_at")}
     for variant in cfg["variants"]:
         res = fc.simulate_ct(omegas, integral, errors, variant=variant, t_stop=sim["t_stop"], dt=sim["dt"],
                              save_every=sim["save_every"], params=cfg["params"] or None,
@@ -119,6 +133,8 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         p = plant.check_params(cfg["params"] or None)
         r = np.array([p["r1"], p["r2"], p["r3"]])
         t = np.asarray(res.t)
+        for k in saved:
+            saved[k].append(np.asarray(getattr(res, k)))
         for b, (w, cond) in enumerate(points):
             X = np.asarray(res.X[b])
             err = np.asarray(res.error[b])
@@ -148,6 +164,13 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
             metrics["runs"].append(run_metrics)
             _plot(results, variant, cond, w, t, err, T / r, defl)
     results.write_text("comparison.md", comparison_table(metrics["runs"], published))
+    arrays = {k: np.concatenate(v) for k, v in saved.items()}
+    arrays["halted_at"] = arrays["halted_at"].astype(np.int64)
+    X = arrays["X"]
+    results.write_npz("trajectory.npz", t=t, q=X[..., :8], qd=X[..., 8:16], u=X[..., 16:19], **arrays,
+                      variant=np.asarray([r["variant"] for r in metrics["runs"]]),
+                      condition=np.asarray([r["condition"] for r in metrics["runs"]]),
+                      omega_o=np.asarray([r["omega_o"] for r in metrics["runs"]], float))
     results.write_json("metrics.json", metrics)
     return metrics
 
@@ -202,10 +225,9 @@ def comparison_table(runs, published) -> str:
 
 
 def _plot(results, variant, cond, w, t, err, torque_motor, defl):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
     labels = ("x1 [m]", "x2 [m]", "x3 [rad]")

@@ -20,8 +20,18 @@ Pipeline (everything from the config's seed):
      smoothed by the same filter. Then OLS and WLS on the base parameters.
   5. At ``physical_noise``: the physically consistent fit of the FULL parameters
      (unconstrained parametrization, optax).
-Writes ``metrics.json`` (``n_params``, ``n_base_params``, ``noise_sweep`` …) and the plots
-``base_parameters.png``, ``error_vs_noise.png`` and ``heldout_torque.png``.
+Writes ``metrics.json`` (``n_params``, ``n_base_params``, ``noise_sweep`` …), the plots
+``base_parameters.png``, ``error_vs_noise.png`` and ``heldout_torque.png``, and the
+noise-free simulated data as ``trajectory.npz`` (T = duration × sample_rate + 1 samples,
+n degrees of freedom, m inputs; the noise of step 4 is not in it):
+
+    t                    (T,)     s, the sample times of both trajectories
+    q, qd                (T, n)   the measured (excitation) trajectory
+    u                    (T, m)   the torques applied along it
+    heldout_q, heldout_qd, heldout_qdd   (T, n)   the held-out trajectory, q̈ from the
+                                  forward dynamics under heldout_u (MuJoCo's qacc with
+                                  tracking.engine = "mujoco")
+    heldout_u            (T, m)
 
 Relative errors of base parameters: over those whose true value is not zero (a zero one,
 e.g. a product of inertia of a symmetric link, gets an absolute error). Besides the maximum
@@ -43,18 +53,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo import _identify as ident
-from dynamo import systems
 from dynamo._core import engine
 from dynamo._core.validation import param_items
 from dynamo import fast
-from dynamo._simulate import _simulation_form, simulate
+from dynamo._forms import Trigonometric
+from dynamo._simulate import simulate, simulation_form
 from dynamo.errors import ConfigError
-from dynamo.experiments._config import Field, validate
+from dynamo.experiments._config import Field, resolve_system, validate
 
 SCHEMA = {
     "experiment": Field(str, doc="experiment kind", choices=("identify",)),
     "name": Field(str, "", "free-form run name"),
-    "system": Field(str, doc="registered system name"),
+    "system": Field(str, doc="registered system name or 'module:attribute'"),
     "seed": Field(int, 0, "PRNG seed"),
     "excitation": {
         "duration": Field(float, 10.0, "s", positive=True),
@@ -110,12 +120,13 @@ SCHEMA = {
 }
 
 
+#: What needs MuJoCo here (the subject of ``require``'s message).
+_MUJOCO_RUNS = "runs with tracking.engine = 'mujoco'"
+
+
 def prepare(raw: dict, path: str) -> dict:
     cfg = validate(raw, SCHEMA, path)
-    try:
-        system = systems.load(cfg["system"])
-    except KeyError as err:
-        raise ConfigError(f"{path}: 'system': {err}") from None
+    system = resolve_system(cfg["system"], path)
     if system.identification is None:
         raise ConfigError(f"{path}: system {system.name!r} declares no identification parameters")
     if system.identification.projection is not None or system.sample_q is None:
@@ -140,7 +151,12 @@ def prepare(raw: dict, path: str) -> dict:
     if cfg["tracking"]["engine"] == "mujoco":
         from dynamo import _mjcf
         from dynamo.errors import DynamoError
+        from dynamo.experiments._results import require
 
+        try:
+            require("mujoco", "mujoco", _MUJOCO_RUNS)
+        except DynamoError as err:
+            raise ConfigError(f"{path}: {err}") from None
         try:
             _mjcf.rigid_body_model_of(system)
         except DynamoError as err:
@@ -223,12 +239,12 @@ def _param_items(params):
     return param_items(params)
 
 
-def _form(system, cheap: bool) -> str:
+def _form(system, cheap: bool):
     """The form ``simulate`` picks (the trigonometric one where it applies: the PHANToM's
     compiles ~10x faster than the engine's). ``cheap``: only where its plan is small (not
     the C-arm's 378 terms, whose bias compiles slower than the engine's) — for programs
     run once along a trajectory, where compile time dominates."""
-    return _simulation_form(system, "auto", traced=cheap)
+    return simulation_form(system, "auto", traced=cheap)
 
 
 def _tau_function(system, param_items, cheap: bool = False):
@@ -298,11 +314,12 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
     t = 0 extrapolated from the first two), MuJoCo's ``qacc`` at the samples under that
     torque ``(T, n)`` and a dict of diagnostics.
     """
-    import mujoco
-
     from dynamo import _mjcf
     from dynamo._simulate import Trajectory
     from dynamo.errors import DynamoError
+    from dynamo.experiments._results import require
+
+    mujoco = require("mujoco", "mujoco", _MUJOCO_RUNS)
 
     ex, tr = cfg["excitation"], cfg["tracking"]
     n = system.n_dof
@@ -379,7 +396,7 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
 def _accelerations(system, q, qd, u, params):
     """Forward dynamics along a trajectory ``(T, n)``, in the form ``simulate`` picks."""
     form = _form(system, cheap=True)
-    if form in fast.TRIG_FORMS:
+    if isinstance(form, Trigonometric):
         return fast.forward_dynamics(system, q, qd, u, params, form=form)
     return _engine_accelerations(system, q, qd, u, params)
 
@@ -414,7 +431,7 @@ def _regressor_jit(system, param_items, q, qd, qdd):
     return ident.stacked_regressor(system, q, qd, qdd, dict(param_items))
 
 
-def _equations(system, q, qd, qdd, u, params):
+def regression_equations(system, q, qd, qdd, u, params):
     """:func:`dynamo.identify.stacked_equations`, compiled once per system, parameters and shape."""
     return _equations_jit(system, _param_items(params), q, qd, qdd, u)
 
@@ -481,7 +498,7 @@ def _sweep_jit(system, half_window, order, param_items, q, u, heldout, levels, k
     return jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))(levels, keys), share
 
 
-def _clean_base(system, Y_rand):
+def clean_base(system, Y_rand):
     """Base parameters of a regressor stacked over random states (zero-column cleanup)."""
     # A parameter that cannot enter τ may still get a column of rounding residue (carm: ~1e-32
     # through cos(π/2) of a DH twist); base_parameters scales columns to unit norm, which
@@ -511,7 +528,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     qs = system.sample_q(k_rank, (200,))
     qds = jax.random.normal(jax.random.fold_in(k_rank, 1), (200, n))
     qdds = jax.random.normal(jax.random.fold_in(k_rank, 2), (200, n))
-    base = _clean_base(system, _regressor(system, qs, qds, qdds, params))
+    base = clean_base(system, _regressor(system, qs, qds, qdds, params))
     say(f"{system.name}: {p} parameters, {base.rank} base parameters")
 
     # 2. excitation
@@ -616,6 +633,8 @@ def analyse(system, cfg, results, base, traj, heldout, exc, extra, k_noise, k_pr
     if nz["per_parameter"]:
         metrics["base_param_detail"] = _per_parameter(base, beta_true, share, levels, wls, wls_se, wls_err)
     _plots(results, system, base, beta_true, wls, levels, wls_err, heldout, pred, sweep)
+    results.write_npz("trajectory.npz", t=traj.t, q=traj.q, qd=traj.qd, u=traj.u, heldout_q=heldout[0],
+                      heldout_qd=heldout[1], heldout_qdd=heldout[2], heldout_u=heldout[3])
     results.write_json("metrics.json", metrics)
     return metrics
 
@@ -662,7 +681,7 @@ def _physical_fit(system, cfg, traj, params, base, beta_true, key, dt, excited):
     h, o = nz["filter_half_window"], nz["filter_order"]
     qf, qdf, qddf, _ = ident.savgol_derivatives(q_meas, dt, h, o)
     uf = ident.savgol_derivatives(u_meas, dt, h, o)[0]
-    Y, tau = _equations(system, qf, qdf, qddf, uf, params)
+    Y, tau = regression_equations(system, qf, qdf, qddf, uf, params)
     prior = spec.from_params(params) * pf["prior_scale"]
     # weights: 1 / (row scale)² per equation row — the RMS torque of each joint for an open
     # chain (the noise-free torque; the noise is relative to it), for rows with a zero
@@ -740,10 +759,9 @@ def _simulation_fit(system, cfg, traj, params, base, beta_true, key, dt):
 
 
 def _plots(results, system, base, beta_true, wls, levels, wls_err, heldout, pred, sweep):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     i1 = int(np.argmin(np.abs(np.asarray(levels) - 0.01)))
     est = np.asarray(wls[i1])  # (seeds, r)

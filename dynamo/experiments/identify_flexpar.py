@@ -21,7 +21,11 @@ Pipeline (everything from the config's seed):
      A held-out trajectory (another random series) is made the same way.
   4.–5. As in ``identify`` (shared code: :func:`dynamo.experiments.identify.analyse`): one
      vmapped noise sweep (OLS/WLS on the base parameters) and the physically consistent fit.
-Writes ``metrics.json`` (``n_params``, ``n_base_params``, ``noise_sweep`` …) and the plots.
+Writes ``metrics.json`` (``n_params``, ``n_base_params``, ``noise_sweep`` …), the plots, and
+the noise-free simulated data as ``trajectory.npz`` (written by ``identify.analyse``; T
+samples): ``t (T,)``; ``q, qd (T, 8)`` (θ1..θ5, φ1..φ3) and ``u (T, 3)`` (motor torques after
+reduction) of the measured trajectory; ``heldout_q, heldout_qd, heldout_qdd (T, 8)`` and
+``heldout_u (T, 3)`` of the held-out one.
 """
 
 from __future__ import annotations
@@ -219,8 +223,8 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
 
     # 1. base parameters of the projected equations on consistent random motions
     q, qd, qdd = _consistent_states(params, k_rank, 200)
-    Y_rand, _ = base_kind._equations(system, q, qd, qdd, jnp.zeros((q.shape[0], 3)), params)
-    base = base_kind._clean_base(system, Y_rand)
+    Y_rand, _ = base_kind.regression_equations(system, q, qd, qdd, jnp.zeros((q.shape[0], 3)), params)
+    base = base_kind.clean_base(system, Y_rand)
     say(f"{system.name}: {len(system.identification.names)} parameters, {base.rank} base parameters")
 
     # 2.-3. excitation, measured and held-out trajectories
@@ -230,7 +234,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     traj, qdd_m, info = _measure(cfg, coeffs, center, omega, p)
     held, qdd_h, held_info = _measure(cfg, held_coeffs, center, omega, p)
     say("measured and held-out trajectories simulated")
-    Y, _ = base_kind._equations(system, traj.q, traj.qd, qdd_m, traj.u, params)
+    Y, _ = base_kind.regression_equations(system, traj.q, traj.qd, qdd_m, traj.u, params)
     Yb = np.asarray(Y)[:, base.independent]
     s = np.linalg.svd(Yb / np.linalg.norm(Yb, axis=0), compute_uv=False)
     exc = {"condition": float(s[0] / s[-1]), "optimized": False,

@@ -302,12 +302,9 @@ def _thesis(cfg, results):
 
 
 def _plt():
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot()
 
 
 def _plot_convergence(results, histories, table_values):

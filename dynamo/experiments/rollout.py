@@ -3,7 +3,7 @@
 Config (TOML)::
 
     experiment = "rollout"
-    system = "phantom"
+    system = "phantom"       # a registered name, or "module:attribute" of your own System
     seed = 0                 # all randomness comes from here
     batch = 16               # rollouts per sweep point
     [params]                 # overrides of the published parameters (SI)
@@ -18,9 +18,22 @@ Config (TOML)::
     [sweep]                  # optional: "params.<key>" or "initial.qd_max" -> list
     sweep_mode = "zip"       # or "product"
 
+``system = "my_robot:pendulum"`` runs a user's system: module ``my_robot`` (from
+``sys.path`` or the config file's folder), attribute ``pendulum``, a ``dynamo.System`` or a
+zero-argument callable returning one (:func:`dynamo.experiments._config.resolve_system`).
+
 All sweep points and rollouts run as ONE vmapped batch (sweep points × batch). Every sweep
 point uses the same random draws (common random numbers), so points differ only by the
-swept values. Writes ``metrics.json`` (per-point energy drift), ``q.png``, ``energy_drift.png``.
+swept values. Writes ``metrics.json`` (per-point energy drift), ``q.png``, ``energy_drift.png``
+and ``trajectory.npz``, with P sweep points (1 without a sweep), B = ``batch`` rollouts per
+point, T = steps / save_every + 1 saved samples, n degrees of freedom and m inputs:
+
+    t              (T,)          s
+    q, qd          (P, B, T, n)  rollout [p, b] is sweep point p's b-th random start
+    u              (P, B, T, m)  the input (zeros: the rollouts are passive)
+    energy_drift   (P, B, T)     |E(t) − E(0)| / max_t T(t)
+    sweep_keys     (K,)          the swept dotted keys (strings; K = 0 without a sweep)
+    sweep_values   (P, K)        their values at each point
 """
 
 from __future__ import annotations
@@ -31,13 +44,12 @@ import numpy as np
 
 from dynamo._simulate import energy_drift, simulate
 from dynamo.errors import ConfigError, ParameterError
-from dynamo.experiments._config import Field, apply_point, expand_sweep, validate
-from dynamo import systems
+from dynamo.experiments._config import Field, apply_point, expand_sweep, resolve_system, validate
 
 SCHEMA = {
     "experiment": Field(str, doc="experiment kind", choices=("rollout",)),
     "name": Field(str, "", "free-form run name"),
-    "system": Field(str, doc="registered system name"),
+    "system": Field(str, doc="registered system name or 'module:attribute'"),
     "seed": Field(int, 0, "PRNG seed"),
     "batch": Field(int, 16, "rollouts per sweep point", positive=True),
     "params": Field(dict, {}, "parameter overrides, SI", free_table=True),
@@ -60,10 +72,7 @@ SCHEMA = {
 def prepare(raw: dict, path: str) -> dict:
     """Validate everything (schema, system, params, sweep) before any work starts."""
     cfg = validate(raw, SCHEMA, path)
-    try:
-        system = systems.load(cfg["system"])
-    except KeyError as err:
-        raise ConfigError(f"{path}: 'system': {err}") from None
+    system = resolve_system(cfg["system"], path)
     unknown = sorted(set(cfg["params"]) - set(system.params))
     if unknown:
         raise ConfigError(
@@ -154,15 +163,18 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         ],
     }
     _plots(results, system, traj, drift, keys, points, batch, cfg["output"]["plot_rollouts"])
+    by_point = lambda a: np.asarray(a).reshape(P, batch, *np.shape(a)[1:])  # noqa: E731  (P·B, ...) -> (P, B, ...)
+    results.write_npz("trajectory.npz", t=traj.t, q=by_point(traj.q), qd=by_point(traj.qd), u=by_point(traj.u),
+                      energy_drift=drift, sweep_keys=np.asarray(keys, dtype=str),
+                      sweep_values=np.asarray(points, dtype=float).reshape(P, len(keys)))
     results.write_json("metrics.json", metrics)
     return metrics
 
 
 def _plots(results, system, traj, drift, keys, points, batch, n_plot):
-    import matplotlib
+    from dynamo.experiments._results import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = np.asarray(traj.t)
     q = np.asarray(traj.q)

@@ -32,8 +32,21 @@ differentiated through the ETDRK4 ``lax.scan`` rollout. All points of one order 
 CT-2 at every ω_o; CT-3 at every ω_o) are tuned in one vmapped run.
 
 Writes ``metrics.json`` (per point: gains before/after, ITAE, peak motor torque and
-steady-state error before/after at the published step), ``convergence.png`` and
-``errors_<CT>_w<ω>.png`` (task errors before/after).
+steady-state error before/after at the published step), ``convergence.png``,
+``errors_<CT>_w<ω>.png`` (task errors before/after) and the before/after rollouts at the
+published step as ``trajectory.npz`` (P points (ω_o, condition) in the order of
+``metrics["runs"]``, T saved samples; the closed-loop state X (22,) is θ (5), φ (3), θ̇ (5),
+φ̇ (3), T (3), ∫e (3)):
+
+    t               (T,)            s
+    q, qd           (2, P, T, 8)    [gains, point]: gains (Table 3.1, tuned); θ1..θ5, φ1..φ3
+    u               (2, P, T, 3)    the actuator torques T (X[..., 16:19])
+    X               (2, P, T, 22)   the whole closed-loop state
+    error           (2, P, T, 3)    task error x_d − x (m, m, rad)
+    halted_at       (2, P)          first step past the singularity threshold (−1: none)
+    gains           (2,)            "table", "tuned"
+    omega_o         (P,)            rad/s
+    condition       (P,)            "CT-1", …
 """
 
 from __future__ import annotations
@@ -118,7 +131,7 @@ def ct_error_rollouts(variant, gains, model_error, *, dt, t_stop, save_every, ba
     plant, p, X0 = _plant(variant, tuple(sorted((params or {}).items())))
     steps = int(round(t_stop / dt))
     p_models = jax.vmap(lambda e: fc.model_params(p, e))(jnp.asarray(model_error, float))
-    fn = jax.vmap(lambda g, pm: fc._rollout(plant, plant, steps, save_every, X0, g, p, pm, dt, baumgarte,
+    fn = jax.vmap(lambda g, pm: fc.closed_loop_rollout(plant, plant, steps, save_every, X0, g, p, pm, dt, baumgarte,
                                             fc.PERIOD, threshold))
     Xs, errs, _, _, halted, _ = fn(gains, p_models)
     t = dt * save_every * jnp.arange(Xs.shape[1])
@@ -236,6 +249,11 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         _plot_errors(results, c, om, t, E[b], E[n_pts + b], X[b][:, 16:19] / r, X[n_pts + b][:, 16:19] / r)
     metrics["timings"] = timings
     _plot_convergence(results, histories)
+    X2 = X.reshape(2, n_pts, *X.shape[1:])
+    results.write_npz("trajectory.npz", t=t, q=X2[..., :8], qd=X2[..., 8:16], u=X2[..., 16:19], X=X2,
+                      error=E.reshape(2, n_pts, *E.shape[1:]), halted_at=halted.reshape(2, n_pts).astype(np.int64),
+                      gains=np.asarray(["table", "tuned"]), omega_o=np.asarray([om for om, _ in points], float),
+                      condition=np.asarray([c for _, c in points]))
     results.write_json("metrics.json", metrics)
     return metrics
 

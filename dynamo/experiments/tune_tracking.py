@@ -3,7 +3,7 @@
 Config (TOML)::
 
     experiment = "tune_tracking"
-    system = "phantom"               # any registered rigid system (phantom, carm)
+    system = "phantom"               # a registered rigid system (phantom, carm) or "module:attribute"
     seed = 0
     omega = 10.0                     # rad/s: Kp = ω² fixed for every joint (bandwidth constraint)
     hand_damping_ratio = 1.0         # hand-picked Kd = 2 ζ ω (critically damped)
@@ -32,7 +32,16 @@ mean (or worst case) over the batch of sampled plants, reverse-mode gradients th
 (held out, ``seed + 1``).
 
 Writes ``metrics.json`` (gains, ITAE, peak torque and final error before/after),
-``convergence.png`` and ``errors.png``.
+``convergence.png``, ``errors.png`` and the evaluation rollouts as ``trajectory.npz``
+(B = ``model.batch`` plants, T = t_stop / dt + 1 samples, n joints):
+
+    t             (T,)              s
+    q, qd         (2, 2, B, T, n)   [plant set, gains, plant]: plant sets (tuning batch,
+                                    held out) × gains (hand-picked, tuned)
+    u             (2, 2, B, T, n)   the computed-torque input
+    error         (2, 2, B, T, n)   q_d − q
+    plant_sets    (2,)              "tuning_batch", "held_out"
+    gains         (2,)              "hand", "tuned"
 """
 
 from __future__ import annotations
@@ -40,12 +49,12 @@ from __future__ import annotations
 import numpy as np
 
 from dynamo.errors import ConfigError
-from dynamo.experiments._config import Field, validate
+from dynamo.experiments._config import Field, resolve_system, validate
 
 SCHEMA = {
     "experiment": Field(str, doc="experiment kind", choices=("tune_tracking",)),
     "name": Field(str, "", "free-form run name"),
-    "system": Field(str, doc="registered system name"),
+    "system": Field(str, doc="registered system name or 'module:attribute'"),
     "seed": Field(int, 0, "PRNG seed of the sampled plants"),
     "omega": Field(float, 10.0, "closed-loop bandwidth, rad/s (Kp = omega^2)", positive=True),
     "hand_damping_ratio": Field(float, 1.0, "hand-picked Kd = 2 zeta omega", positive=True),
@@ -81,13 +90,8 @@ def _numbers(v, n, path, key, allow_empty=False):
 
 def prepare(raw: dict, path: str) -> dict:
     """Validate everything before any work starts."""
-    from dynamo import systems
-
     cfg = validate(raw, SCHEMA, path)
-    try:
-        system = systems.load(cfg["system"])
-    except KeyError as err:
-        raise ConfigError(f"{path}: 'system': {err}") from None
+    system = resolve_system(cfg["system"], path)
     if system.input_map is not None and system.n_inputs != system.n_dof:
         raise ConfigError(f"{path}: computed torque needs a fully actuated system; {system.name!r} is not")
     n = system.n_dof
@@ -164,12 +168,12 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         traj = simulate(system, q0, v0, dt=sim["dt"], steps=steps, params=plants, policy=policy,
                         policy_params=gains, batch_params=True, check_finite=False)
         qdes = jax.vmap(lambda t: desired(t, center, amp, period)[0])(traj.t)
-        return traj.t, qdes[None] - traj.q, traj.u
+        return traj.t, qdes[None] - traj.q, traj.u, traj.q, traj.qd
 
     reduce = jnp.mean if mo["robust"] == "mean" else jnp.max
 
     def itaes(gains, plants):
-        t, e, _ = rollout(gains, plants)
+        t, e = rollout(gains, plants)[:2]
         return jax.vmap(lambda eb: T.itae(t, eb))(e)
 
     def loss(theta, plants):
@@ -202,11 +206,15 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         "Kp": np.asarray(g_hand[0]).tolist(), "Kd_hand": np.asarray(g_hand[1]).tolist(),
         "Kd_tuned": np.asarray(g_tuned[1]).tolist(),
         "damping_ratio_tuned": (np.asarray(g_tuned[1]) / (2 * omega)).tolist()}
-    curves = {}
+    curves, saved = {}, {"q": [], "qd": [], "u": [], "error": []}
     for name, batch in (("tuning_batch", plants), ("held_out", held_out)):
         row = {}
+        for k in saved:
+            saved[k].append([])
         for tag, g in (("hand", g_hand), ("tuned", g_tuned)):
-            t, e, u = (np.asarray(a) for a in rollout(g, batch))
+            t, e, u, q, qd = (np.asarray(a) for a in rollout(g, batch))
+            for k, v in (("q", q), ("qd", qd), ("u", u), ("error", e)):
+                saved[k][-1].append(v)
             J = np.asarray(itaes(g, batch))
             row[f"itae_mean_{tag}"] = float(J.mean())
             row[f"itae_max_{tag}"] = float(J.max())
@@ -218,6 +226,8 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         metrics[name] = row
     metrics["convergence"] = np.asarray(res.loss).tolist()
     _plots(results, system.name, np.asarray(res.loss), curves)
+    results.write_npz("trajectory.npz", t=t, **{k: np.asarray(v) for k, v in saved.items()},
+                      plant_sets=np.asarray(["tuning_batch", "held_out"]), gains=np.asarray(["hand", "tuned"]))
     results.write_json("metrics.json", metrics)
     return metrics
 
