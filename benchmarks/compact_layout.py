@@ -7,12 +7,12 @@ rounds of 0.2 s each), RK4 rollout of 20 steps and q̈, float64, published param
 """
 import time, jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64",True)
-from dynamo import systems, _fast
+from dynamo import compiled, forms, systems
 from dynamo._core.integrators import explicit_rk_step
 steps=20
 def make(s, form, p, transposed):
     n=s.n_dof
-    def one(a,b): return _fast._qdd(s,form,a,b,jnp.zeros_like(a),p)
+    def one(a,b): return forms.get(form).forward_dynamics(s,p,a,b,jnp.zeros_like(a))
     if transposed: acc_fn=lambda q,qd: one(q.T,qd.T).T
     else: acc_fn=jax.vmap(one)
     def vf(t,x): return jnp.concatenate([x[:,n:], acc_fn(x[:,:n],x[:,n:])],axis=1)
@@ -28,7 +28,7 @@ def t1(f,a):
     return (time.perf_counter()-t)/n
 for name,form in [("phantom","trigonometric"),("phantom","trigonometric_compact"),("carm","trigonometric_compact")]:
     s=systems.load(name); n=s.n_dof
-    p=_fast._prepared_params(s,form,None,jnp.float64)
+    p=compiled(s,form,jnp.float64).prepare()
     for B in [256,4096]:
         x=jnp.asarray(np.random.default_rng(0).uniform(-1,1,size=(B,2*n)))
         fs={k:make(s,form,p,k) for k in (False,True)}

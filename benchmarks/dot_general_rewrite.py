@@ -22,7 +22,7 @@ from jax.extend import core as jcore
 
 jax.config.update("jax_enable_x64", True)
 
-from dynamo import _bench, _fast  # noqa: E402
+from dynamo import _bench, forms  # noqa: E402
 
 
 def _dot_as_mul_sum(lhs, rhs, dimension_numbers, preferred_element_type=None, **_):
@@ -232,13 +232,13 @@ def _per_state_cost(compiled, batch):
 
 def main(batch=1024):
     model, system, _ = _bench._model("phantom")
-    p = _fast._params(model, None, jnp.float64)
+    p = forms.FormData({k: jnp.asarray(v, jnp.float64) for k, v in model.params.items()})
     q, qd = _bench._states(system, batch, jnp.float64)
     closed_M, closed_bias = _bench._closed_form("phantom")
-    cases = [("M", lambda a, b: _fast._M_b(model, "engine", a, jnp.zeros_like(a), p)[0],
-              lambda a, b: closed_M(a, p)),
-             ("bias", lambda a, b: _fast._M_b(model, "engine", a, b, p)[1], lambda a, b: closed_bias(a, b, p)),
-             ("M+bias linearized", lambda a, b: _fast._M_b(model, "linearized", a, b, p), None)]
+    cases = [("M", lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, jnp.zeros_like(a))[0],
+              lambda a, b: closed_M(a, p.params)),
+             ("bias", lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, b)[1], lambda a, b: closed_bias(a, b, p.params)),
+             ("M+bias linearized", lambda a, b: forms.Linearized().mass_matrix_and_bias(model, p, a, b), None)]
     for name, fn, closed in cases:
         ref = jax.jit(jax.vmap(fn))(q, qd)
         variants = [("dot_general", jax.jit(jax.vmap(fn)), (q, qd), lambda y: y),

@@ -26,13 +26,13 @@ configure_xla_cpu()
 import jax
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
-from dynamo import _fast, fast, systems
+from dynamo import fast, forms, systems
 from dynamo.systems import serial_arm
 name, arm6 = sys.argv[1], sys.argv[2]
 system = serial_arm.from_mjcf(arm6).system if name == "arm6" else systems.load(name)
 jax.block_until_ready(jnp.zeros(1) + 1)  # the backend started, outside the timings
 t1 = time.perf_counter()
-form = _fast._form(system, "auto")
+form = forms.auto(system).name
 t2 = time.perf_counter()
 q = jnp.full((4, system.n_dof), 0.3)
 jax.block_until_ready(fast.forward_dynamics(system, q, q, q))

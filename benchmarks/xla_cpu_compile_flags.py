@@ -39,18 +39,21 @@ def child():
     import numpy as np
 
     jax.config.update("jax_enable_x64", True)
-    from dynamo import _fast, systems
+    from dynamo import compiled, forms, systems
+    from dynamo._compiled import batched
+    from dynamo._fast import rollout_program
     from dynamo.systems import serial_arm
 
     rng = np.random.default_rng(0)
     for name, form in CASES:
         model = serial_arm.from_mjcf(os.path.join(ROOT, "benchmarks", "models", "arm6.xml")) if name == "arm6" \
             else systems.load(name)
-        n = _fast._system(model).n_dof
-        p = _fast._prepare(model, form, _fast._params(model, None, jnp.float64))  # one-time setup, untimed
+        n = getattr(model, 'system', model).n_dof
+        p = compiled(model, form, jnp.float64).prepare()  # one-time setup, untimed
+        f = forms.get(form)
         q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (BATCH, n))) for _ in range(3))
-        fd = _fast._batched(lambda a, b, c: _fast._qdd(model, form, a, b, c, p), "batch_first", 2, form)
-        roll = _fast._rollout_fn(model, form, "batch_first", STEPS, False, False, 2)
+        fd = batched(lambda a, b, c: f.forward_dynamics(model, p, a, b, c), f, model, "batch_first", 2)
+        roll = rollout_program(model, f, "batch_first", STEPS, False, False, 2)
         x0, dt = jnp.concatenate([q, qd], axis=1), jnp.asarray(1e-3)
         pipes = [("forward_dynamics", fd, (q, qd, u), BATCH)]
         if form != "linearized":

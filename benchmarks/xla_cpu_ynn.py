@@ -35,11 +35,12 @@ def child():
 
     jax.config.update("jax_enable_x64", True)
     sys.path.insert(0, ROOT)
-    from dynamo import _fast
+    from dynamo import compiled, forms
+    from dynamo._compiled import batched
+    from dynamo._fast import rollout_program
     from dynamo.systems import serial_arm
 
     arm = serial_arm.from_mjcf(ARM6)
-    p = _fast._params(arm, None, jnp.float64)
     rng = np.random.default_rng(0)
     out = []
     for form, layout in CASES:
@@ -47,8 +48,9 @@ def child():
             q, qd = (jnp.asarray(rng.uniform(-1, 1, (B, 6))) for _ in range(2))
             if layout == "batch_last":
                 q, qd = q.T, qd.T
-            fd = _fast._batched(lambda a, b: _fast._qdd(arm, form, a, b, jnp.zeros_like(a), p), layout, 2, form)
-            roll = _fast._rollout_fn(arm, form, layout, STEPS, False, False, 2)
+            f, p = forms.get(form), compiled(arm, form, jnp.float64).prepare()
+            fd = batched(lambda a, b: f.forward_dynamics(arm, p, a, b, jnp.zeros_like(a)), f, arm, layout, 2)
+            roll = rollout_program(arm, f, layout, STEPS, False, False, 2)
             x0 = jnp.concatenate([q, qd], axis=0 if layout == "batch_last" else 1)
             dt = jnp.asarray(1e-3)
             for metric, fn, args, count in (("forward_dynamics_states_per_s", fd, (q, qd), B),

@@ -703,7 +703,7 @@ def plot(records: List[dict], path: str, metric: str = "rollout_steps_per_s") ->
 
 
 #: ``--quick``: one small batch, q̈ and rollouts, one gradient (the jacobian form), no MJX (its CPU
-#: compile alone takes 20+ s; the GPU run measures it).
+#: compile is slow, docs/performance.md#mjx-compile; the GPU run measures it).
 QUICK = dict(systems=("arm6", "phantom"), impls=("dynamo", "closed_form", "mujoco", "pinocchio"),
              batches=(16,), steps=10, min_time=0.02, grad_batch=4, grad_steps=5, pinocchio_states=50,
              pipelines=("forward_dynamics", "rollout", "grad"), quick=True)

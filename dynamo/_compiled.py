@@ -20,7 +20,6 @@ trigonometric forms then run on the stack as broadcast products, without ``vmap`
 
 from __future__ import annotations
 
-import functools
 import threading
 import warnings
 import weakref
@@ -82,7 +81,7 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
         if kind == "b" or kind not in "iuf":
             raise InputError(f"{name} must be a real floating-point array, got dtype {a.dtype}")
         if kind in "iu":
-            a = a.astype(jnp.result_type(float))
+            a = a.astype(jax.dtypes.canonicalize_dtype(np.float64))
         if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
             wide = True
         axis = 0 if layout == "batch_last" else -1
@@ -101,7 +100,7 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
     if len(set(batch_shapes)) != 1:
         shapes = ", ".join(f"{e[0]} {tuple(np.shape(a))}" for e, a in zip(named, out))
         raise InputError(f"{', '.join(e[0] for e in named)} must have the same batch shape, got {shapes}")
-    dtype = jnp.dtype(jax.dtypes.canonicalize_dtype(jnp.result_type(*[a.dtype for a in out])))
+    dtype = np.dtype(jax.dtypes.canonicalize_dtype(np.result_type(*[a.dtype for a in out])))
     if wide:
         warn_float32(dtype)
     return out, dtype
@@ -114,7 +113,14 @@ def evaluate(model, quantity: str, named, params=None, form: Union[str, Form] = 
     ``System`` method and :mod:`dynamo.fast` call."""
     arrays, dtype = state_arrays(model, layout, *named)
     traced = params is not None and not is_concrete_tree(params)
-    dyn = compiled(model, form, dtype, forward_dynamics_only=forward_dynamics_only, traced=traced)
+    key = (form if isinstance(form, (str, Form)) else None, dtype, forward_dynamics_only, traced)
+    memo = _RESOLVED.get(model)
+    dyn = None if memo is None or key[0] is None else memo.get(key)
+    if dyn is None:
+        dyn = compiled(model, form, dtype, forward_dynamics_only=forward_dynamics_only, traced=traced)
+        if key[0] is not None:
+            with _CACHE_LOCK:
+                _RESOLVED.setdefault(model, {})[key] = dyn
     data = dyn.prepare(params)
     return dyn.program(quantity, layout)(data, *[_as(a, dtype) for a in arrays])
 
@@ -135,7 +141,7 @@ def batched(fn, form: Form, model, layout: str, ndim: int, uses_forces: bool = T
             flat_xs = [x.reshape((-1, x.shape[-1])) for x in xs]
             if native and form.name == "trigonometric_compact":
                 # the compact program runs transposed, as its native batch-last program: the
-                # C-arm's rollout ~2x the vmapped one (docs/performance.md)
+                # C-arm's rollouts ~2x faster on CPU than vmapped (docs/performance.md#compact-layout)
                 out = jax.tree_util.tree_map(lambda y: jnp.moveaxis(y, -1, 0), fn(*(x.T for x in flat_xs)))
             else:
                 out = jax.vmap(fn)(*flat_xs)
@@ -300,6 +306,9 @@ def _program(model_ref, form: Form, quantity: str, layout: str):
 
 
 _CACHE: "weakref.WeakKeyDictionary[Any, dict]" = weakref.WeakKeyDictionary()
+# (form as given, dtype, forward_dynamics_only, traced) -> the CompiledDynamics it resolved
+# to, per model: a repeat call skips resolving "auto" (tens of µs)
+_RESOLVED: "weakref.WeakKeyDictionary[Any, dict]" = weakref.WeakKeyDictionary()
 _CACHE_LOCK = threading.Lock()
 
 

@@ -15,7 +15,7 @@ A form is a small immutable object, as diffrax's solvers are: ``Engine()``,
 :func:`auto` picks one for a model and says why when asked (``explain=True``). Every form
 gives the engine's values to ~1e-12 in float64 (tests/test_fast.py,
 tests/test_trigonometric.py). The figures behind ``auto``'s thresholds are in
-``docs/performance.md``.
+``docs/performance.md`` (#compact-program, #traced-parameters).
 
 A *model* is a :class:`~dynamo.systems.System` (any Lagrangian) or a
 :class:`~dynamo.systems.serial_arm.SerialArm` (a chain of rigid bodies, which also has a
@@ -29,7 +29,7 @@ import dataclasses
 import os
 import threading
 import weakref
-from typing import Any, ClassVar, NamedTuple, Optional, Tuple, Union
+from typing import ClassVar, NamedTuple, Optional, Tuple, Union
 
 import jax
 import jax.numpy as jnp
@@ -331,13 +331,13 @@ def get(form: Union[str, Form]) -> Union[str, Form]:
 AUTO_TRIG_MAX_SAMPLES = trigpoly.max_grid_samples(6)
 #: with traced parameters (``jax.grad`` with respect to them) ``auto`` keeps the
 #: trigonometric form only for plans of at most this many terms: the grid is then sampled in
-#: the differentiated graph, cheap for the PHANToM's 10 terms, minutes of compile for the
-#: C-arm's 378 (docs/performance.md).
+#: the differentiated graph, cheap for the PHANToM's 10 terms, slow to compile for the
+#: C-arm's 378 (docs/performance.md#traced-parameters).
 AUTO_TRIG_TRACED_MAX_TERMS = 64
 #: ... and only where that grid is no larger than that of 4 angles.
 AUTO_TRIG_TRACED_MAX_SAMPLES = trigpoly.max_grid_samples(4)
 #: ``auto`` evaluates plans of more terms than this in the compact program: written out,
-#: the C-arm's 378 terms compile several times slower (docs/performance.md).
+#: the C-arm's 378 terms compile several times slower (docs/performance.md#compact-program).
 AUTO_TRIG_COMPACT_ABOVE_TERMS = 64
 
 

@@ -70,10 +70,10 @@ qd = jnp.array([0.1, -0.2, 0.3, 0.5, -0.4, 0.2])
 kappas = jnp.array([0.0, 1e-12, 1e-6, 1e-3])
 qk = jnp.stack([jnp.array([0.3, 0.3, 0.3, k, -k, k]) for k in kappas])
 L, p = paper.lagrangian, {"m": jnp.asarray(1.0)}
-M_k, C_k, dM_k = jax.jit(jax.vmap(lambda x: (
+M_k, C_k, dM_k = jax.vmap(lambda x: (
     dynamo.mass_matrix(L, x, qd, p),
     dynamo.coriolis_matrix(L, x, qd, p),
-    jax.jacfwd(lambda y: dynamo.mass_matrix(L, y, qd, p))(x))))(qk)
+    jax.jacfwd(lambda y: dynamo.mass_matrix(L, y, qd, p))(x)))(qk)
 for i, kappa in enumerate(kappas):
     print(f"kappa={float(kappa):g}: M11={float(M_k[i, 0, 0]):.15f}  all finite (M, C, dM/dq): "
           f"{bool(jnp.all(jnp.isfinite(M_k[i])) & jnp.all(jnp.isfinite(C_k[i])) & jnp.all(jnp.isfinite(dM_k[i])))}")

@@ -62,7 +62,7 @@ qdd = jax.random.normal(keys[2], (200, 3))
 stacked_regressor = jax.jit(lambda a, b, c: identify.stacked_regressor(phantom, a, b, c))
 Y = np.asarray(stacked_regressor(q, qd, qdd))
 pi = pi_true * np.asarray(jax.random.uniform(keys[3], (17,), minval=0.5, maxval=2.0))
-tau = jax.jit(jax.vmap(lambda a, b, c: dynamo.inverse_dynamics(phantom.lagrangian, a, b, c, spec.to_params(jnp.asarray(pi), params))))(q, qd, qdd)
+tau = phantom.inverse_dynamics(q, qd, qdd, params=spec.to_params(jnp.asarray(pi), params))  # (200, 3)
 print("max |Y π − τ| / max |τ| =", float(np.max(np.abs(Y @ pi - np.asarray(tau).ravel())) / np.max(np.abs(tau))))
 
 # %% [markdown]

@@ -84,7 +84,7 @@ from dynamo.published import phantom as published
 
 qs = phantom.sample_q(jax.random.PRNGKey(0), (1000,))
 qds = jax.random.uniform(jax.random.PRNGKey(1), (1000, 3), minval=-2, maxval=2)
-C_auto = jax.jit(jax.vmap(lambda a, b: dynamo.coriolis_matrix(L, a, b, p)))(qs, qds)
+C_auto = phantom.coriolis_matrix(qs, qds, p)  # a batch (1000, 3) in, (1000, 3, 3) out
 C_print = jax.jit(jax.vmap(lambda a, b: published.coriolis_matrix(a, b, p)))(qs, qds)
 fig, ax = plt.subplots(figsize=(5, 4))
 ax.scatter(C_auto[:, 2, 1], C_print[:, 2, 1], s=3, label="printed C32 (eq 92)")

@@ -321,3 +321,14 @@ def test_ruff_private_member_access():
         cmd = [sys.executable, "-m", "ruff"] + cmd[1:]
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_import_dynamo_pulls_no_optional_package():
+    """``import dynamo`` needs jax, numpy and optax only: MuJoCo, MJX, matplotlib, tqdm,
+    Pinocchio and the benchmark harness load where they are used."""
+    import sys
+
+    code = ("import sys, dynamo; print(' '.join(m for m in ('mujoco', 'matplotlib', 'tqdm', 'pinocchio', "
+            "'dynamo._bench', 'dynamo.experiments', 'dynamo.verification') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

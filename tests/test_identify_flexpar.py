@@ -44,7 +44,7 @@ def regressors(system, params, states):
 
     q, qd, qdd = states
     Y = np.asarray(jax.jit(lambda a, b, c: identify.stacked_regressor(system, a, b, c, params))(q, qd, qdd))
-    A, b = (np.asarray(x) for x in base_kind._equations(system, q, qd, qdd, jnp.zeros((N_STATES, 3)), params))
+    A, b = (np.asarray(x) for x in base_kind.regression_equations(system, q, qd, qdd, jnp.zeros((N_STATES, 3)), params))
     P = np.asarray(jax.jit(jax.vmap(lambda q_: fp.identification_projection(q_, params)))(q))
     np.testing.assert_allclose(A, np.einsum("nij,njp->nip", P, Y.reshape(N_STATES, 8, 30)).reshape(-1, 30),
                                rtol=0, atol=1e-12 * np.abs(A).max())
@@ -188,8 +188,8 @@ def test_exact_closed_chain_data_give_the_base_parameters(system, params, regres
     coeffs, center, omega, _ = experiment._excitation(prep["config"], jax.random.PRNGKey(5), p)
     traj, qdd, info = experiment._measure(prep["config"], coeffs, center, omega, p)
     assert info["constraint_drift_max_m"] < 1e-10 and info["singularity_margin_min"] > 0.2
-    A, b = base_kind._equations(system, traj.q, traj.qd, qdd, traj.u, params)  # compiled once (the experiment's)
-    base = base_kind._clean_base(system, regressors[1])
+    A, b = base_kind.regression_equations(system, traj.q, traj.qd, qdd, traj.u, params)  # compiled once (the experiment's)
+    base = base_kind.clean_base(system, regressors[1])
     beta = base.project(np.asarray(system.identification.from_params(params)))
     A = np.asarray(A)[:, base.independent]
     est = np.linalg.lstsq(A, np.asarray(b), rcond=None)[0]

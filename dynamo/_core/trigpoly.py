@@ -9,7 +9,7 @@ sin 2q), 3 points per other coordinate (1, x, x²). This module samples the auto
 V of the Lagrangian on that grid, interpolates them exactly (a Kronecker product of 5×5 and
 3×3 inverses) and keeps the coefficients that are not zero for generic parameters. What
 remains is typically a handful of terms: 8 for the PHANToM's M and 2 for its V, where the
-autodiff M costs XLA ~1.4e4 flops per state.
+autodiff M costs XLA orders of magnitude more flops (docs/performance.md#trigonometric-form).
 
 The dynamics then follow without further autodiff: ``∂M/∂q_k`` and ``∂V/∂q_k`` are again
 sums of the same kind of terms (``d cos(mq)/dq = −m sin(mq)``, ``d x^m/dx = m x^(m−1)``), and
@@ -38,7 +38,7 @@ import itertools
 import json
 import os
 import tempfile
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import jax
 import jax.numpy as jnp
@@ -529,9 +529,10 @@ def _tie(coef, *state):
     """``coef`` made to depend on the state, for XLA: inside a loop (an RK4 rollout's
     ``lax.scan``) the coefficients are loop-invariant, and XLA's loop-invariant code motion
     would hoist every scalar ``coef[t]`` (and ``factor · coef[t]``) out of the loop into
-    its carried state — ~650 scalars for the C-arm, which made its rollout compile 4x
-    slower (~27 s) and run 2x slower than q̈ alone suggests. An optimization barrier over
-    the coefficients and the state together keeps them in the loop body."""
+    its carried state (hundreds of scalars for the C-arm), which makes the rollout compile
+    and run several times slower (docs/performance.md#loop-invariant-coefficients). An
+    optimization barrier over the coefficients and the state together keeps them in the
+    loop body."""
     return jax.lax.optimization_barrier((coef,) + state)
 
 
@@ -608,7 +609,8 @@ def _compact_features(tp: TrigPlan, tables: _CompactTables, q: Array) -> Array:
             rows += [one, x, x * x, one, one]  # the last two are never picked
     raw = jnp.stack(rows)                                                      # (5n, *b)
     # Through a product with the identity, which XLA materializes: as the fused producer of
-    # the gathers below, cos and sin would be recomputed for every feature (~10x slower).
+    # the gathers below, cos and sin would be recomputed for every feature (many times
+    # slower: docs/performance.md#compact-features).
     # (An optimization barrier does not survive XLA:CPU's pipeline here.)
     base = jnp.tensordot(jnp.eye(raw.shape[0], dtype=raw.dtype), raw, axes=1)
     base = base.reshape((tp.n, _PERIODIC) + raw.shape[1:])
@@ -625,7 +627,8 @@ def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool
     ``−½ q̇ᵀ ∂_k M q̇ + ∂_k V = Σ_f (a_f − ½ q̇ᵀ A_f q̇) ∂_k φ_f``, where ``∂_k φ`` is a gather
     of φ (the basis is closed under d/dq, up to a factor) and ``A (E, F)``, ``a (F,)`` hold
     M's and V's coefficients. For a large plan (the C-arm's 378 terms) it compiles several
-    times faster than the term-by-term program and runs several times slower."""
+    times faster than the term-by-term program and runs several times slower
+    (docs/performance.md#compact-program)."""
     n, tables = tp.n, _compact_tables(tp)
     padded = jnp.concatenate([coef, jnp.zeros_like(coef[:1])])
     A, a = padded[tables.mass_terms], padded[tables.potential_terms]         # (E, F_t), (F_t,)

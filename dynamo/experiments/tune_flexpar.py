@@ -264,7 +264,7 @@ def _signed_peak(a):
 
 
 def _plot_convergence(results, histories, title="flexpar: ITAE of the closed loop during tuning"):
-    from dynamo.experiments.itae_textbook import _plt
+    from dynamo.experiments._results import pyplot as _plt
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -279,7 +279,7 @@ def _plot_convergence(results, histories, title="flexpar: ITAE of the closed loo
 
 
 def _plot_errors(results, cond, om, t, e_tab, e_tun, T_tab, T_tun):
-    from dynamo.experiments.itae_textbook import _plt
+    from dynamo.experiments._results import pyplot as _plt
 
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), sharex=True)

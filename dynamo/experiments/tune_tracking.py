@@ -233,7 +233,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
 
 
 def _plots(results, name, hist, curves):
-    from dynamo.experiments.itae_textbook import _plt
+    from dynamo.experiments._results import pyplot as _plt
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.6))
