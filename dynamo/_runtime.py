@@ -6,26 +6,24 @@ independent operations of one program at the same time on the client's intra-op 
 ``vmap`` makes of every ``solve``/``det``/``expm`` in a rollout) splits its batch into chunks,
 schedules them onto that same pool and blocks until they are done. When every pool worker
 is such a blocked LAPACK call, no worker is left to run the chunks: a deadlock, at 0 % CPU.
-gdb on a stalled ``dynamo run configs/flexpar_ct.toml`` (2026-12-18) shows exactly that: both
-``tf_XLAEigen`` workers in ``LuDecomposition::Kernel → jax::ParallelBatchMap →
-BlockingCounter::Wait``, the main thread in ``CpuPjRtRawLoadedExecutable::Execute``.
-``benchmarks/xla_cpu_deadlock.py`` (two independent batched solves per scan step, no dynamo
-code) hangs 3 of 3 times on this 2-core machine with the default pool, and finishes 3 of 3
-times in 7 s with ``PJRT_NPROC=1``.
+``benchmarks/xla_cpu_deadlock.py`` reproduces it without dynamo code (the stack traces and
+runs: docs/runtime.md#lapack-deadlock).
 
 ``PJRT_NPROC=1`` sizes the intra-op pool to one thread: the LAPACK kernels then run their
 batch inline (they only fan out onto a pool of several threads), so nothing can wait for a
 worker. The earlier settings stay: ``--xla_cpu_multi_thread_eigen=false`` avoids the same
-re-entrancy in Eigen/FFT kernels (PyAutoFit issues #1528/#1530), and
-``jax_cpu_enable_async_dispatch=False`` runs CPU computations on the calling thread. The
-cost is intra-op parallelism, which the test suite gets back from its xdist workers.
+re-entrancy in Eigen/FFT kernels (PyAutoFit issues #1528/#1530; docs/runtime.md#eigen-pool),
+and ``jax_cpu_enable_async_dispatch=False`` runs CPU computations on the calling thread
+(docs/runtime.md#async-dispatch). The cost is intra-op parallelism, which the test suite gets
+back from its xdist workers.
 
 A performance setting rides along: ``--xla_cpu_experimental_ynn_fusion_type=-reduce``
 (:data:`YNN_FLAG`). jaxlib 0.10.2 hands reductions to YNNPACK ("__ynn_fusion" custom
 fusions). On dynamo's batch-last kernels, which are broadcast products reduced over axes of
 length 3 to 6, those fusions made the compiled programs many times slower than XLA's own
-loop fusions: ``benchmarks/xla_cpu_ynn.py`` measures both settings. The flag keeps those
-reductions in XLA's loop fusions. It changes no results beyond summation order.
+loop fusions (``benchmarks/xla_cpu_ynn.py`` compares both settings:
+docs/runtime.md#ynnpack-reduce-fusions). The flag keeps those reductions in XLA's loop
+fusions. It changes no results beyond summation order.
 
 Library imports never change process state; only entry points call
 :func:`configure_xla_cpu`, before JAX's backend starts.

@@ -156,8 +156,7 @@ def simulate(
         compact program; with traced or batched parameters only plans of at most 64 terms)
         and the ``"engine"`` elsewhere; every form gives the
         engine's q̈ to ~1e-12 in float64 (tested), the trigonometric one compiles and runs
-        far faster (PHANToM tracking rollout of 16000 RK steps: ~6 s against ~60 s on 2
-        CPU cores, first call).
+        far faster (docs/performance.md#simulate-first-call).
 
     Returns:
       :class:`Trajectory` with ``q, qd: (*batch, T, n)``, ``u: (*batch, T, m)``.

@@ -25,9 +25,10 @@ if "DYNAMO_PLAN_CACHE" not in os.environ:
 
 # The suite's time is mostly XLA compiling (LLVM optimizing machine code for programs that
 # then run for milliseconds). LLVM's -O0 leaves the XLA program, its fusions and its
-# floating-point semantics as they are and only skips machine-code optimization: measured on
-# tests/test_fast.py + test_simulate.py, 158 s -> 114 s. Inherited by the notebook kernels
-# and CLI subprocesses; DYNAMO_TEST_XLA_OPTIMIZE=1 (or a level in XLA_FLAGS) keeps XLA's default.
+# floating-point semantics as they are and only skips machine-code optimization, so the
+# suite compiles faster (docs/runtime.md#test-suite-compile-level). Inherited by the notebook
+# kernels and CLI subprocesses; DYNAMO_TEST_XLA_OPTIMIZE=1 (or a level in XLA_FLAGS) keeps
+# XLA's default.
 if os.environ.get("DYNAMO_TEST_XLA_OPTIMIZE") != "1" and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
@@ -60,8 +61,8 @@ def phantom():
 # -- parallel runs (`make test`: pytest -n 2 --dist loadgroup) ------------------------------
 # Each file is one unit of work (its module-scoped fixtures and compiled programs are built
 # once), except that files sharing tests/_dynamics_kit.py's compiled programs go to the same
-# worker. Files are queued heaviest first (measured minutes on this 2-core machine) so the
-# two workers finish together.
+# worker. Files are queued heaviest first (by run time, docs/runtime.md#test-file-order) so
+# the two workers finish together.
 _SHARED_GROUPS = {"test_properties.py": "dynamics_kit", "test_edge_cases.py": "dynamics_kit",
                   "test_cli.py": "phantom_verification", "test_phantom.py": "phantom_verification"}
 _HEAVY_FIRST = ("test_properties.py", "test_edge_cases.py", "test_notebooks.py", "test_identify.py",
@@ -87,8 +88,7 @@ def pytest_collection_modifyitems(config, items):
 # per object, ~6 per program), freed only when the program is. A worker that runs a few
 # hundred tests accumulates tens of thousands of them; at the kernel's vm.max_map_count
 # (65530 by default) the next mmap fails inside LLVM and the worker dies with a fatal
-# signal (CI, 2026-12-20: "worker 'gw1' crashed" in test_trigonometric.py after ~28 min,
-# while /proc/<worker>/maps grew by ~2000 regions a minute in a local run). So once a
+# signal (the CI crash that showed it: docs/runtime.md#memory-maps). So once a
 # worker holds more than _MAP_LIMIT regions, drop every compiled program between tests
 # (jax.clear_caches frees them even while the jitted functions live on; the persistent
 # compilation cache makes the few recompilations cheap).
