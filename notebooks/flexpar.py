@@ -31,7 +31,7 @@ jax.config.update("jax_enable_x64", True)
 import dynamo
 from dynamo.published import flexpar as published
 from dynamo.systems import flexpar as fp
-from dynamo.systems import flexpar_control as fc
+from dynamo import flexpar_control as fc
 
 system = dynamo.systems.load("flexpar")
 p = system.check_params()

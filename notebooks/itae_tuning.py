@@ -42,7 +42,7 @@ import numpy as np
 import optax
 
 from dynamo import tune as T
-from dynamo.systems import flexpar_control as fc
+from dynamo import flexpar_control as fc
 
 # %% [markdown]
 # ## 1. The textbook problem

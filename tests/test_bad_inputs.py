@@ -19,7 +19,7 @@ import dynamo
 from dynamo import cli, identify, systems
 from dynamo.errors import InputError, ParameterError, UnknownSystemError
 from dynamo.systems import flexpar as fp
-from dynamo.systems import flexpar_control as fc
+from dynamo import flexpar_control as fc
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PHANTOM = systems.load("phantom")

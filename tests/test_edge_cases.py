@@ -34,7 +34,7 @@ from _dynamics_kit import BATCH, NAMES, VARIANTS, check_residuals, grad_check, j
 from dynamo.errors import NonFiniteStateError
 from dynamo.systems import carm_kinematics as ck
 from dynamo.systems import flexpar as fp
-from dynamo.systems import flexpar_control as fc
+from dynamo import flexpar_control as fc
 from dynamo.systems import phantom as phantom_model
 
 

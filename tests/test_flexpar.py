@@ -13,7 +13,7 @@ import dynamo
 from dynamo.errors import ConfigError, InputError
 from dynamo.published import flexpar as published
 from dynamo.systems import flexpar as fp
-from dynamo.systems import flexpar_control as fc
+from dynamo import flexpar_control as fc
 from dynamo.verification import flexpar as flexpar_checks
 
 

@@ -76,7 +76,7 @@ def test_parametrization_is_hurwitz_and_invertible(n):
 
 def test_table_3_1_poles_match_the_printed_ones():
     """Table 3.1 as transcribed in flexpar_control vs the thesis's printed poles (eqs 3.41–3.45)."""
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     printed = {4: [-0.4240 + 1.2630j, -0.6260 + 0.4141j],
                5: [-0.3764 + 1.2920j, -0.8955 + 0j, -0.5758 + 0.5339j]}
@@ -105,7 +105,7 @@ def test_linear_response_matches_scipy_expm():
 def test_thesis_error_dynamics_match_flexpar_linear_solution():
     """Our eq 3.39 rollout (exact scan with the jerk kick) vs flexpar_control's scipy solution."""
     from dynamo.experiments.itae_textbook import thesis_problem
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     rng = np.random.default_rng(0)
     e0 = rng.normal(size=(4, 3)) * [[0.03], [0.0], [0.0], [50.0]]
@@ -245,7 +245,7 @@ def test_textbook_config_validation(tmp_path):
 # ------------------------------------------------- flexpar and tracking configs (no rollouts)
 def test_flexpar_gains_parametrization_reproduces_table():
     from dynamo.experiments.tune_flexpar import gains_of
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     for integral, table in ((False, fc.ITAE_WITHOUT_INTEGRAL), (True, fc.ITAE_WITH_INTEGRAL)):
         theta = jnp.asarray(T.hurwitz_parameters(table))

@@ -1,5 +1,6 @@
 """Explicit Runge–Kutta steps for ``ẋ = f(t, x)`` (any state shape), shared by
-:func:`dynamo.simulate` and :mod:`dynamo.fast`'s rollouts."""
+:func:`dynamo.simulate` and :mod:`dynamo.fast`'s rollouts, and the exponential integrator
+ETDRK4 for ``ẋ = L x + N(t, x)`` with a stiff linear part (:mod:`dynamo.flexpar_control`)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import jax.numpy as jnp
 
 Array = jax.Array
 
-__all__ = ["TABLEAUS", "explicit_rk_step", "rk4_step"]
+__all__ = ["TABLEAUS", "explicit_rk_step", "rk4_step", "etdrk4_coefficients", "etdrk4_step"]
 
 # Butcher tableaus (A, b, c) of the explicit Runge–Kutta methods offered by `simulate`.
 TABLEAUS = {
@@ -58,3 +59,41 @@ def explicit_rk_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt:
 def rk4_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt: Array) -> Array:
     """One classical Runge–Kutta step of ``ẋ = f(t, x)``."""
     return explicit_rk_step(f, t, x, dt, "rk4")
+
+
+def etdrk4_coefficients(L, h):
+    """e^{hL/2}, e^{hL}, (h/2)φ1(hL/2) and the ETDRK4 weights h(φ1−3φ2+4φ3), h(φ2−2φ3), h(4φ3−φ2).
+
+    φ-functions by one exponential of the block matrix [[A, I, 0, 0], [0, 0, I, 0],
+    [0, 0, 0, I], [0, 0, 0, 0]] (top row: e^A, φ1(A), φ2(A), φ3(A)).
+    """
+    n = L.shape[0]
+
+    def phis(A):
+        Z, I = jnp.zeros_like(A), jnp.eye(n, dtype=A.dtype)
+        big = jnp.block([[A, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I], [Z, Z, Z, Z]])
+        top = jax.scipy.linalg.expm(big)[:n]
+        return top[:, :n], top[:, n:2 * n], top[:, 2 * n:3 * n], top[:, 3 * n:]
+
+    E2, p1h, _, _ = phis(0.5 * h * L)
+    E, p1, p2, p3 = phis(h * L)
+    return E2, E, 0.5 * h * p1h, h * (p1 - 3 * p2 + 4 * p3), h * (p2 - 2 * p3), h * (4 * p3 - p2)
+
+
+def etdrk4_step(nonlinear, t, x, h, coeffs):
+    """One ETDRK4 step of ẋ = L x + N(t, x) (Cox & Matthews 2002, eqs 26–29).
+
+    The four evaluations of N run as a ``lax.scan`` over the stages (stage i's argument is
+    built from the earlier N's), so N is compiled once, not four times.
+    """
+    E2, E, Q, f1, f2, f3 = coeffs
+    E2x = E2 @ x
+
+    def stage(Ns, i):
+        a = E2x + Q @ Ns[0]
+        args = jnp.stack([x, a, E2x + Q @ Ns[1], E2 @ a + Q @ (2 * Ns[2] - Ns[0])])
+        offset = jnp.array([0.0, 0.5, 0.5, 1.0], x.dtype)[i]
+        return Ns.at[i].set(nonlinear(t + offset * h, args[i])), None
+
+    Ns, _ = jax.lax.scan(stage, jnp.zeros((4,) + x.shape, x.dtype), jnp.arange(4))
+    return E @ x + f1 @ Ns[0] + 2 * f2 @ (Ns[1] + Ns[2]) + f3 @ Ns[3]

@@ -106,7 +106,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     """Run every variant's sweep as one vmapped batch; write metrics, comparison and plots."""
     from dynamo.published import flexpar as published  # the thesis's printed results (for the table only)
     from dynamo.systems import flexpar as fp
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     cfg, points = prepared["config"], prepared["points"]
     sim = cfg["simulation"]

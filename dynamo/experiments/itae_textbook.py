@@ -77,7 +77,7 @@ SCHEMA = {
 
 
 def _table(order):
-    from dynamo.systems import flexpar_control as fc  # Table 3.1 is transcribed there
+    from dynamo import flexpar_control as fc  # Table 3.1 is transcribed there
 
     return np.array(fc.ITAE_WITHOUT_INTEGRAL if order == 4 else fc.ITAE_WITH_INTEGRAL, float)
 
@@ -111,7 +111,7 @@ def prepare(raw: dict, path: str) -> dict:
             raise ConfigError(f"{path}: 'thesis.weights' must list 3 positive numbers, got {ws!r}")
         _grid_steps(th["horizon"], th["dt"], path, "thesis.dt")
         _grid_steps(th["horizon"], th["report_dt"], path, "thesis.report_dt")
-        from dynamo.systems import flexpar_control as fc
+        from dynamo import flexpar_control as fc
         for key in ("dt", "report_dt"):
             k = fc.PERIOD / th[key]
             if abs(k - round(k)) > 1e-6:
@@ -214,7 +214,7 @@ def thesis_initial_state():
 
     from dynamo.experiments.flexpar import initial_error
     from dynamo.systems import flexpar as fp
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     plant = fp.make_system("correct", fast=True)
     p = plant.check_params(None)
@@ -243,7 +243,7 @@ def _thesis(cfg, results):
     import optax
 
     from dynamo import _tune as T
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     th = cfg["thesis"]
     e0, jump = thesis_initial_state()

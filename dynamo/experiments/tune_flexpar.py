@@ -126,7 +126,7 @@ def ct_error_rollouts(variant, gains, model_error, *, dt, t_stop, save_every, ba
     import jax
     import jax.numpy as jnp
 
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     plant, p, X0 = _plant(variant, tuple(sorted((params or {}).items())))
     steps = int(round(t_stop / dt))
@@ -142,7 +142,7 @@ def ct_error_rollouts(variant, gains, model_error, *, dt, t_stop, save_every, ba
 def _plant(variant, params):
     """(plant, its parameters, the CT initial state X0 (22,)), computed once per variant."""
     from dynamo.systems import flexpar as fp
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     plant = fp.make_system(variant, fast=True)
     p = plant.check_params(dict(params) or None)
@@ -168,7 +168,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
 
     from dynamo import _tune as T
     from dynamo.systems import flexpar as fp
-    from dynamo.systems import flexpar_control as fc
+    from dynamo import flexpar_control as fc
 
     cfg, points = prepared["config"], prepared["points"]
     sim, ev, tu = cfg["simulation"], cfg["evaluation"], cfg["tuning"]

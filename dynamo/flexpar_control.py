@@ -1,4 +1,7 @@
-"""Inverse dynamics control of the flexible-joint 2-RRR manipulator at the snap level (Chapter 3).
+"""Inverse dynamics control of the flexible-joint 2-RRR manipulator at the snap level (Chapter 3):
+an application on top of :mod:`dynamo.systems.flexpar` (the plant), with the ETDRK4 integrator
+of :mod:`dynamo._core.integrators` (re-exported here as ``etdrk4_coefficients``,
+``etdrk4_step``).
 
 Input/output relation (eqs 3.18–3.32), every derivative by autodiff
 --------------------------------------------------------------------
@@ -43,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine
+from dynamo._core.integrators import etdrk4_coefficients, etdrk4_step  # noqa: F401  (re-exported)
 from dynamo.errors import InputError
 from dynamo.systems import flexpar as fp
 
@@ -205,44 +209,6 @@ def stiff_linear_part(p_plant, p_model, dtype=float):
     L = L.at[16 + i, 16 + i].set(-1.0 / torque_time_constant(p_model))
     L = L.at[13 + i, 16 + i].set(1.0 / fp.rotor_inertias(p_plant))
     return L.at[5 + i, 13 + i].set(1.0)
-
-
-def etdrk4_coefficients(L, h):
-    """e^{hL/2}, e^{hL}, (h/2)φ1(hL/2) and the ETDRK4 weights h(φ1−3φ2+4φ3), h(φ2−2φ3), h(4φ3−φ2).
-
-    φ-functions by one exponential of the block matrix [[A, I, 0, 0], [0, 0, I, 0],
-    [0, 0, 0, I], [0, 0, 0, 0]] (top row: e^A, φ1(A), φ2(A), φ3(A)).
-    """
-    n = L.shape[0]
-
-    def phis(A):
-        Z, I = jnp.zeros_like(A), jnp.eye(n, dtype=A.dtype)
-        big = jnp.block([[A, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I], [Z, Z, Z, Z]])
-        top = jax.scipy.linalg.expm(big)[:n]
-        return top[:, :n], top[:, n:2 * n], top[:, 2 * n:3 * n], top[:, 3 * n:]
-
-    E2, p1h, _, _ = phis(0.5 * h * L)
-    E, p1, p2, p3 = phis(h * L)
-    return E2, E, 0.5 * h * p1h, h * (p1 - 3 * p2 + 4 * p3), h * (p2 - 2 * p3), h * (4 * p3 - p2)
-
-
-def etdrk4_step(nonlinear, t, x, h, coeffs):
-    """One ETDRK4 step of ẋ = L x + N(t, x) (Cox & Matthews 2002, eqs 26–29).
-
-    The four evaluations of N run as a ``lax.scan`` over the stages (stage i's argument is
-    built from the earlier N's), so N is compiled once, not four times.
-    """
-    E2, E, Q, f1, f2, f3 = coeffs
-    E2x = E2 @ x
-
-    def stage(Ns, i):
-        a = E2x + Q @ Ns[0]
-        args = jnp.stack([x, a, E2x + Q @ Ns[1], E2 @ a + Q @ (2 * Ns[2] - Ns[0])])
-        offset = jnp.array([0.0, 0.5, 0.5, 1.0], x.dtype)[i]
-        return Ns.at[i].set(nonlinear(t + offset * h, args[i])), None
-
-    Ns, _ = jax.lax.scan(stage, jnp.zeros((4,) + x.shape, x.dtype), jnp.arange(4))
-    return E @ x + f1 @ Ns[0] + 2 * f2 @ (Ns[1] + Ns[2]) + f3 @ Ns[3]
 
 
 class CTResult(NamedTuple):
