@@ -160,11 +160,6 @@ def rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: b
 
 
 @functools.lru_cache(maxsize=64)
-def _jitted_rollout(model, form, layout, steps, unroll_stages, save, ndim):
-    return jax.jit(rollout_program(model, form, layout, steps, unroll_stages, save, ndim))
-
-
-@functools.lru_cache(maxsize=64)
 def sharded_rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: bool, save: bool):
     """The rollout as a function of a batch-first ``x0 (B, 2n)`` whose outputs all lead with
     the batch axis (what :func:`~dynamo._core.sharding.shard_batched` splits and gathers);
@@ -184,7 +179,9 @@ def sharded_rollout_program(model, form: Form, layout: str, steps: int, unroll_s
 def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
             layout: str = "batch_first", unroll_stages: bool = False, save: bool = False,
             devices: Devices = None):
-    """Passive (``u = 0``) classical RK4 rollout of ``steps`` steps of ``dt`` s, one ``lax.scan``.
+    """Passive (``u = 0``) classical RK4 rollout of ``steps`` steps of ``dt`` s: a thin alias of
+    :func:`dynamo.simulate` (the one rollout) that keeps this module's form choice
+    (``"auto"``: :func:`dynamo.forms.auto`) and returns the final state.
 
     Args:
       model, form, layout: see the module docstring.
@@ -193,48 +190,35 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
       unroll_stages: write the four RK4 stages out instead of scanning over them.
       save: also return every state.
       devices: split the batch over devices (``"all"``, a list of devices or a ``Mesh``
-        with a ``"batch"`` axis, see :func:`dynamo.sharding.batch_mesh`); ``None``: the
-        default device. Each device runs the same program on its slice, without
-        communication; any batch size works (padded, then cut). On a CPU, JAX makes one
-        device unless ``jax.config.update("jax_num_cpu_devices", K)`` runs before its
-        first computation (or ``XLA_FLAGS=--xla_force_host_platform_device_count=K`` is
-        set); with one device per core this is how a rollout uses every core.
+        with a ``"batch"`` axis, see :func:`dynamo.sharding.batch_mesh`), as in
+        :func:`dynamo.simulate`.
 
     Returns:
       ``(q_T, qd_T)`` shaped like ``q0``; with ``save=True`` ``(q_T, qd_T, q_traj, qd_traj)``
       with the trajectories stacked on a new leading axis of length ``steps``.
     """
+    from dynamo._simulate import simulate  # the applications layer (it imports this one's layer)
+
     if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 1:
         raise InputError(f"steps must be a positive integer, got {steps!r}")
     if not (np.isfinite(dt) and dt > 0):
         raise InputError(f"dt must be a positive finite time step in s, got {dt!r}")
-    (q0, qd0), dtype = state_arrays(model, layout, ("q0", q0), ("qd0", qd0))
+    (q0, qd0), _ = state_arrays(model, layout, ("q0", q0), ("qd0", qd0))
     if np.ndim(q0) > 2:
         raise InputError(f"q0 must have shape (n,) or (B, n) for a rollout, got {tuple(np.shape(q0))}")
     ndim = np.ndim(q0)
     _check_devices(devices, ndim, layout)
-    dyn = compiled(model, form, dtype, forward_dynamics_only=True, traced=_traced(params))
-    data = dyn.prepare(params)
-    n = system_of(model).n_dof
-    axis = 0 if (layout == "batch_last" or ndim == 1) else 1
-    x0 = jnp.concatenate([jnp.asarray(q0, dtype), jnp.asarray(qd0, dtype)], axis=axis)
-    dt_arr = jnp.asarray(dt, dtype)
-    if devices is None:
-        xT, xs = _jitted_rollout(model, dyn.form, layout, int(steps), bool(unroll_stages), bool(save), ndim)(
-            data, x0, dt_arr)
-    else:
-        fn = sharded_rollout_program(model, dyn.form, layout, int(steps), bool(unroll_stages), bool(save))
-        xT, xs = shard_batched(fn, (data, x0.T if layout == "batch_last" else x0, dt_arr), (False, True, False), devices)
-        if layout == "batch_last":
-            xT, xs = xT.T, (None if xs is None else jnp.transpose(xs, (1, 2, 0)))
-        elif xs is not None:
-            xs = jnp.swapaxes(xs, 0, 1)
-    split = lambda x, ax: (jax.lax.slice_in_dim(x, 0, n, axis=ax), jax.lax.slice_in_dim(x, n, 2 * n, axis=ax))  # noqa: E731
-    qT, qdT = split(xT, axis)
-    if not save:
-        return qT, qdT
-    q_traj, qd_traj = split(xs, axis + 1)
-    return qT, qdT, q_traj, qd_traj
+    form = resolve(model, form, forward_dynamics_only=True, traced=_traced(params))
+    traj = simulate(model, q0, qd0, dt=dt, steps=int(steps), params=params, form=form, layout=layout,
+                    unroll_stages=bool(unroll_stages), save_every=1 if save else int(steps), devices=devices,
+                    check_finite=False)
+    if ndim == 1 or layout == "batch_last":  # (T, n) or (T, n, B)
+        qT, qdT = traj.q[-1], traj.qd[-1]
+        trajs = (traj.q[1:], traj.qd[1:])
+    else:  # (B, T, n)
+        qT, qdT = traj.q[:, -1], traj.qd[:, -1]
+        trajs = (jnp.swapaxes(traj.q[:, 1:], 0, 1), jnp.swapaxes(traj.qd[:, 1:], 0, 1))
+    return (qT, qdT) + (trajs if save else ())
 
 
 def rollout_function(model, *, steps: int, form="auto", layout: str = "batch_first",

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamo._compiled import batched
 from dynamo._core import engine
 from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
@@ -82,6 +83,64 @@ def _rollout_one(model, policy, steps, save_every, method, form: Form, params, c
     return xs[:, :n], xs[:, n:], us
 
 
+def _rollout_stack(model, policy, steps, save_every, method, form: Form, layout, unroll, params, coefficients,
+                   policy_params, q0, qd0, t0, dt):
+    """A batch of states under one parameter set, as one stack: ``q0 (B, n)`` (batch_first)
+    or ``(n, B)`` (batch_last); q̈ by :func:`dynamo._compiled.batched` (the native batch-last
+    program of the rigid-chain and trigonometric forms where they apply, else vmapped).
+    Returns ``q, qd (B, T, n)``, ``u (B, T, m)``."""
+    system = model.system if isinstance(model, SerialArm) else model
+    n = system.n_dof
+    axis = 0 if layout == "batch_last" else 1  # the state axis (the batch axis is the other)
+    data = form.prepare(model, params) if coefficients is None and isinstance(form, Trigonometric) else \
+        FormData(params, coefficients)
+    acc = batched(lambda q, qd, u: form.forward_dynamics(model, data, q, qd, u), form, model, layout, 2)
+
+    def inputs(t, x):
+        if policy is None:
+            shape = (system.n_inputs, x.shape[1]) if layout == "batch_last" else (x.shape[0], system.n_inputs)
+            return jnp.zeros(shape, x.dtype)
+        one = lambda x_: jnp.asarray(policy(t, x_, policy_params), x.dtype)  # noqa: E731
+        return jax.vmap(one, in_axes=1 - axis, out_axes=1 - axis)(x)  # over the batch axis
+
+    def split(x):
+        return jax.lax.slice_in_dim(x, 0, n, axis=axis), jax.lax.slice_in_dim(x, n, 2 * n, axis=axis)
+
+    def vector_field(t, x):
+        q, qd = split(x)
+        return jnp.concatenate([qd, acc(q, qd, inputs(t, x))], axis=axis)
+
+    def inner(carry, _):
+        t, x = carry
+        return (t + dt, explicit_rk_step(vector_field, t, x, dt, method, unroll=unroll)), None
+
+    def outer(carry, _):
+        carry, _ = jax.lax.scan(inner, carry, None, length=save_every)
+        t, x = carry
+        return carry, (x, inputs(t, x))
+
+    x0 = jnp.concatenate([q0, qd0], axis=axis)
+    u0 = inputs(t0, x0)
+    _, (xs, us) = jax.lax.scan(outer, (t0, x0), None, length=steps // save_every)
+    xs = jnp.concatenate([x0[None], xs], axis=0)  # (T, B, 2n) or (T, 2n, B)
+    us = jnp.concatenate([u0[None], us], axis=0)
+    if layout == "batch_last":
+        xs, us = jnp.transpose(xs, (2, 0, 1)), jnp.transpose(us, (2, 0, 1))
+    else:
+        xs, us = jnp.swapaxes(xs, 0, 1), jnp.swapaxes(us, 0, 1)
+    return xs[..., :n], xs[..., n:], us
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
+def _rollout_batch(model, policy, steps, save_every, method, form, layout, unroll, params, coefficients,
+                   policy_params, q0, qd0, t0, dt):
+    # q0 arrives batch-first (B, n) in either layout (so that shard_batched can split it)
+    if layout == "batch_last":
+        q0, qd0 = q0.T, qd0.T
+    return _rollout_stack(model, policy, steps, save_every, method, form, layout, unroll, params, coefficients,
+                          policy_params, q0, qd0, t0, dt)
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
 def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, coefficients,
              policy_params, q0, qd0, t0, dt):
@@ -94,11 +153,17 @@ def _rollout(system, policy, steps, save_every, method, form, batch_states, batc
 
 
 @functools.lru_cache(maxsize=64)
-def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params):
+def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params, layout="batch_first",
+                unroll=False):
     """One function object per static configuration (so a sharded compile is reused)."""
-    def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
-        return _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params,
-                        params, coefficients, policy_params, q0, qd0, t0, dt)
+    if batch_states and not batch_params:
+        def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
+            return _rollout_batch(system, policy, steps, save_every, method, form, layout, unroll,
+                                  params, coefficients, policy_params, q0, qd0, t0, dt)
+    else:
+        def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
+            return _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params,
+                            params, coefficients, policy_params, q0, qd0, t0, dt)
 
     return fn
 
@@ -121,6 +186,8 @@ def simulate(
     method: str = "rk4",
     devices: Devices = None,
     form: str = "auto",
+    layout: str = "batch_first",
+    unroll_stages: bool = False,
 ) -> Trajectory:
     """Roll out ``system`` with fixed-step RK4 (or another ``method``) from ``(q0, qd0)``.
 
@@ -133,7 +200,8 @@ def simulate(
     Args:
       system: a :class:`~dynamo.systems.System` (a user's own: ``dynamo.System(L,
         q_names=(...), params={...})``), or a ``SerialArm`` (a rigid chain read from MJCF).
-      q0, qd0: ``(n,)`` or ``(B, n)`` initial state (a batch is vmapped).
+      q0, qd0: ``(n,)`` or ``(B, n)`` initial state; with ``layout="batch_last"``
+        ``(n,)`` or ``(n, B)``.
       dt: step, s. steps: number of RK4 steps (a multiple of ``save_every``).
       params: parameter dict (default: the system's published values). With
         ``batch_params=True`` every value has a leading batch axis ``(P,)`` and the rollout
@@ -157,9 +225,16 @@ def simulate(
         and the ``"engine"`` elsewhere; every form gives the
         engine's q̈ to ~1e-12 in float64 (tested), the trigonometric one compiles and runs
         far faster (docs/performance.md#simulate-first-call).
+      layout: ``"batch_first"`` (default) or ``"batch_last"``: a batch of states as one
+        ``(n, B)`` stack (structure of arrays), which the rigid-chain and trigonometric forms
+        run as broadcast products without ``vmap`` (the layout meant for GPUs). Not with
+        ``batch_params``.
+      unroll_stages: write the Runge–Kutta stages out instead of scanning over them (fewer
+        loop iterations, a larger program).
 
     Returns:
-      :class:`Trajectory` with ``q, qd: (*batch, T, n)``, ``u: (*batch, T, m)``.
+      :class:`Trajectory` with ``q, qd: (*batch, T, n)``, ``u: (*batch, T, m)``; with
+      ``layout="batch_last"`` and a batch, ``q, qd: (T, n, B)`` and ``u: (T, m, B)``.
     """
     model = system
     if isinstance(system, SerialArm):
@@ -168,6 +243,16 @@ def simulate(
         raise InputError(f"simulate needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
                          "dynamo.System(L, q_names=(...), params={...})")
     n = system.n_dof
+    if layout not in ("batch_first", "batch_last"):
+        raise InputError(f"layout must be one of batch_first, batch_last, got {layout!r}")
+    if layout == "batch_last":
+        for name, x in (("q0", q0), ("qd0", qd0)):
+            if np.ndim(x) not in (1, 2) or np.shape(x)[0] != n:
+                raise InputError(f"{name} must have shape ({n},) or ({n}, B) (batch_last), got {np.shape(x)}")
+        if batch_params:
+            raise InputError("batch_params=True takes batch_first states: layout='batch_last' is for one "
+                             "parameter set")
+        q0, qd0 = jnp.asarray(q0).T, jnp.asarray(qd0).T  # batch-first inside; the program runs batch-last
     q0 = as_array(q0, "q0", (n,), batch=None)
     qd0 = as_array(qd0, "qd0", (n,), batch=None, dtype=q0.dtype)
     if q0.shape != qd0.shape:
@@ -210,7 +295,8 @@ def simulate(
             raise InputError("devices= shards a batch: give q0, qd0 of shape (B, n) or batch_params=True")
 
     def run(q_start, qd_start, t_start, n_steps):
-        fn = _rollout_fn(model, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params)
+        fn = _rollout_fn(model, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params,
+                         layout, bool(unroll_stages))
         args = (params, coefficients, policy_params, q_start, qd_start, t_start, dt)
         if devices is None:
             return fn(*args)
@@ -240,6 +326,8 @@ def simulate(
     t = t0 + dt * save_every * jnp.arange(steps // save_every + 1, dtype=dtype)
     if check_finite and is_concrete(q):
         _raise_if_non_finite(system, q, qd, save_every)
+    if layout == "batch_last" and batch_states:
+        q, qd, u = (jnp.transpose(x, (1, 2, 0)) for x in (q, qd, u))
     return Trajectory(t=t, q=q, qd=qd, u=u)
 
 

@@ -332,3 +332,27 @@ def test_import_dynamo_pulls_no_optional_package():
             "'dynamo._bench', 'dynamo.experiments', 'dynamo.verification') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_one_rollout_in_either_layout(cart):
+    """simulate is the one rollout: batch_last ``(n, B)`` stacks, unrolled stages and a
+    policy give the batch_first result (the oracle: simulate of each state alone, vmapped);
+    fast.rollout is its passive alias with the final state."""
+    rng = np.random.default_rng(5)
+    q, qd = rng.uniform(-0.5, 0.5, (2, 4, 2))
+    policy = lambda t, x, k: -k * x[:2]  # noqa: E731
+    kw = dict(dt=1e-3, steps=12, save_every=4, policy=policy, policy_params=3.0)
+    ref = jax.vmap(lambda a, b: dynamo.simulate(cart, a, b, **kw))(q, qd)
+    first = dynamo.simulate(cart, q, qd, **kw)
+    last = dynamo.simulate(cart, q.T, qd.T, layout="batch_last", unroll_stages=True, **kw)
+    assert first.q.shape == (4, 4, 2) and last.q.shape == (4, 2, 4) and last.u.shape == (4, 2, 4)
+    for a, b in ((first.q, ref.q), (first.u, ref.u), (jnp.transpose(last.q, (2, 0, 1)), ref.q),
+                 (jnp.transpose(last.qd, (2, 0, 1)), ref.qd), (jnp.transpose(last.u, (2, 0, 1)), ref.u)):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
+    qT, qdT = dynamo.fast.rollout(cart, q.T, qd.T, dt=1e-3, steps=12, layout="batch_last")
+    passive = dynamo.simulate(cart, q, qd, dt=1e-3, steps=12)
+    np.testing.assert_allclose(qT.T, passive.q[:, -1], rtol=1e-13, atol=1e-15)
+    with pytest.raises(errors.InputError, match=r"q0 must have shape \(2,\) or \(2, B\) \(batch_last\)"):
+        dynamo.simulate(cart, q, qd, dt=1e-3, steps=2, layout="batch_last")
+    with pytest.raises(errors.InputError, match="layout must be one of"):
+        dynamo.simulate(cart, q, qd, dt=1e-3, steps=2, layout="soa")
