@@ -36,7 +36,8 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "state_arrays", "warn_float32"]
+__all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "state_arrays", "user_stacklevel",
+           "warn_float32"]
 
 LAYOUTS = ("batch_first", "batch_last")
 
@@ -48,11 +49,23 @@ class _ModelGone(RuntimeError):
     pass
 
 
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for ``warnings.warn`` that names the first caller outside dynamo."""
+    import inspect
+    import os
+
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    frame, level = inspect.currentframe().f_back, 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def warn_float32(dtype) -> None:
     """Warn (once per call site, Python's default filter) when float64 input is computed in
     float32 because ``jax_enable_x64`` is off."""
     warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
-                  "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=4)
+                  "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=user_stacklevel())
 
 
 def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:

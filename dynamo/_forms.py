@@ -298,7 +298,8 @@ class Trigonometric(Form):
 
     def prepare(self, model, params):
         if is_concrete_tree(params) and not any(np.ndim(v) for v in params.values()):
-            dtype = jnp.result_type(*jax.tree_util.tree_leaves(params))
+            leaves = jax.tree_util.tree_leaves(params)
+            dtype = jnp.result_type(*leaves) if leaves else jnp.result_type(float)  # a system may have none
             return FormData(params, _concrete_coefficients(model, jnp.dtype(dtype).name, param_items(params)))
         return FormData(params, trigpoly.coefficients(trig_plan(model), system_of(model).lagrangian, params))
 

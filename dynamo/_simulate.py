@@ -11,6 +11,7 @@ import numpy as np
 
 from dynamo._compiled import batched
 from dynamo._core import engine
+from dynamo._core.extras import require
 from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import as_array, is_concrete, is_concrete_tree
@@ -303,7 +304,7 @@ def simulate(
         return shard_batched(fn, args, (batch_params, False, False, batch_states, batch_states, False, False), devices)
 
     if progress and is_concrete(q0):
-        from tqdm.auto import tqdm
+        tqdm = require("tqdm.auto", "progress", alternative="pass progress=False").tqdm
 
         samples = steps // save_every
         chunk = max(1, samples // 20) * save_every

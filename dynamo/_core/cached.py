@@ -114,7 +114,7 @@ def _check_array(x, name: str):
         a = np.asarray(a, float)
     if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
         warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
-                      "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=4)
+                      "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=4)  # the caller
     if a.ndim != 1:
         raise InputError(f"{name} must have shape (n,) for one state, got shape {tuple(a.shape)}; "
                          "batch with jax.vmap (or use a System's methods, which take (..., n))")

@@ -182,7 +182,8 @@ def _multi_indices(periodic):
 
 
 def _dtype(params):
-    return jnp.result_type(*jax.tree_util.tree_leaves(params))
+    leaves = jax.tree_util.tree_leaves(params)
+    return jnp.result_type(*leaves) if leaves else jnp.result_type(float)  # a system may have no parameters
 
 
 def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the system",

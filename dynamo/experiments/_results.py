@@ -19,42 +19,18 @@ naming the extra that installs it (``pip install 'dynamo[plot]'``).
 from __future__ import annotations
 
 import datetime as _dt
-import importlib
 import json
 import os
 import shutil
 from typing import Any, Optional
 
-from dynamo.errors import ConfigError, DynamoError
+from dynamo.errors import ConfigError
 
 __all__ = ["ResultsDir", "default_out_dir", "to_jsonable", "require", "pyplot", "EXTRAS"]
 
 #: The optional extras of ``pyproject.toml`` and what they are for (the subject of
 #: :func:`require`'s message).
-EXTRAS = {
-    "plot": "plots",
-    "progress": "progress bars",
-    "mujoco": "MuJoCo simulations and MJCF export",
-    "mjx": "MJX baselines",
-    "bench": "benchmarks",
-}
-
-
-def require(module: str, extra: str, what: Optional[str] = None, alternative: Optional[str] = None):
-    """Import and return ``module``, or raise a one-line :class:`DynamoError` naming the
-    extra that installs it, e.g. ``plots need matplotlib: pip install 'dynamo[plot]'``.
-
-    ``what`` (a plural noun phrase) says what needs it; default: :data:`EXTRAS`[extra].
-    ``alternative`` is appended as ``(or ...)``, e.g. ``"pass --no-progress"``.
-    """
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        package = module.split(".")[0]
-        tail = f" (or {alternative})" if alternative else ""
-        raise DynamoError(
-            f"{what or EXTRAS.get(extra, extra)} need {package}: pip install 'dynamo[{extra}]'{tail}"
-        ) from None
+from dynamo._core.extras import EXTRAS, require  # noqa: E402,F401  (the one implementation)
 
 
 def pyplot():
