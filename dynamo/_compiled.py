@@ -30,14 +30,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine
-from dynamo._core.validation import is_concrete, is_concrete_tree
+from dynamo._core.validation import is_concrete, is_concrete_tree, user_stacklevel
 from dynamo._forms import Form, FormData, resolve, system_of
 from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "state_arrays", "user_stacklevel",
-           "warn_float32"]
+__all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "state_arrays", "warn_float32"]
 
 LAYOUTS = ("batch_first", "batch_last")
 
@@ -47,18 +46,6 @@ _QUANTITIES = ("mass_matrix", "bias", "gravity", "coriolis_matrix", "forward_dyn
 
 class _ModelGone(RuntimeError):
     pass
-
-
-def user_stacklevel() -> int:
-    """The ``stacklevel`` for ``warnings.warn`` that names the first caller outside dynamo."""
-    import inspect
-    import os
-
-    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    frame, level = inspect.currentframe().f_back, 1
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
-        frame, level = frame.f_back, level + 1
-    return level
 
 
 def warn_float32(dtype) -> None:

@@ -29,6 +29,7 @@ import jax
 import numpy as np
 
 from dynamo._core import engine
+from dynamo._core.validation import user_stacklevel
 from dynamo.errors import InputError
 
 __all__ = ["momentum", "mass_matrix", "bias", "gravity", "mass_matrix_dot", "coriolis_matrix",
@@ -114,7 +115,7 @@ def _check_array(x, name: str):
         a = np.asarray(a, float)
     if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
         warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
-                      "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=4)  # the caller
+                      "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=user_stacklevel())
     if a.ndim != 1:
         raise InputError(f"{name} must have shape (n,) for one state, got shape {tuple(a.shape)}; "
                          "batch with jax.vmap (or use a System's methods, which take (..., n))")

@@ -10,7 +10,7 @@ import numpy as np
 
 from dynamo.errors import InputError, ParameterError
 
-__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree", "param_items"]
+__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree", "param_items", "user_stacklevel"]
 
 
 def is_concrete(x: Any) -> bool:
@@ -136,3 +136,15 @@ def check_params(
         dtype_ = dtype or jnp.result_type(float)
         out[key] = np.asarray(host, dtype_) if as_numpy else jnp.asarray(value, dtype=dtype_)
     return out
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for ``warnings.warn`` that names the first caller outside dynamo."""
+    import inspect
+    import os
+
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # .../dynamo
+    frame, level = inspect.currentframe().f_back, 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level
