@@ -71,7 +71,7 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
         if isinstance(x, (jax.Array, jax.core.Tracer)):
             a = x
         elif isinstance(x, (str, bytes)) or x is None:
-            raise InputError(f"{name} must be a numeric array of shape (..., {size}), got {type(x).__name__}")
+            raise InputError(f"{name} must be a numeric array of shape (..., {size}), got {type(x).__name__} {x!r}")
         else:
             try:
                 a = np.asarray(x)

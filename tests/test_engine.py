@@ -146,7 +146,7 @@ def test_engine_shape_errors():
     L = two_link_lagrangian
     with pytest.raises(ValueError, match=r"q must have shape \(n,\)"):
         dynamo.mass_matrix(L, jnp.zeros((3, 2)), jnp.zeros((3, 2)), P2)
-    with pytest.raises(ValueError, match="qd must have the shape of q"):
+    with pytest.raises(ValueError, match="q, qd must have the same shape"):
         dynamo.bias(L, jnp.zeros(2), jnp.zeros(3), P2)
     with pytest.raises(ValueError, match="u .* must have shape"):
         dynamo.forward_dynamics(L, jnp.zeros(2), jnp.zeros(2), jnp.zeros(3), P2)
@@ -155,7 +155,7 @@ def test_engine_shape_errors():
 def test_system_wrapper_validates():
     s = System("two_link", ("q1", "q2"), two_link_lagrangian, P2, positive_params=("m1", "m2"))
     assert s.n_dof == 2 and s.n_inputs == 2
-    with pytest.raises(dynamo.errors.InputError, match=r"q must have shape \(2,\), got \(3,\)"):
+    with pytest.raises(dynamo.errors.InputError, match=r"q must have shape \(2,\) or \(\.\.\., 2\) .*, got \(3,\)"):
         s.mass_matrix(jnp.zeros(3))
     with pytest.raises(dynamo.errors.InputError, match="real floating-point"):
         s.gravity(jnp.array([1 + 1j, 0j]))

@@ -134,6 +134,11 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
     if len(shapes) > 1:
         raise InputError(f"{name}: {', '.join(label for label, _ in arrays if label != 'u')} must have the same "
                          f"shape (n,), got {', '.join(f'{lb} {tuple(np.shape(a))}' for (lb, _), a in zip(arrays, checked))}")
+    if name == "forward_dynamics" and input_map is None:
+        u_shape, q_shape = tuple(np.shape(checked[2])), tuple(np.shape(checked[0]))
+        if u_shape != q_shape:
+            raise InputError(f"forward_dynamics: u (the generalized force, no input map given) must have shape "
+                             f"{q_shape} like q, got {u_shape}")
     prog = _get(name, L, force, input_map)
     concrete = not any(_is_traced(x) for x in jax.tree_util.tree_leaves((checked, params)))
     try:

@@ -225,7 +225,7 @@ class System:
         """:meth:`check_params` for arguments of compiled programs: concrete values as NumPy
         arrays of ``dtype`` (no dispatch per value), tracers passed through."""
         return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
-                            dtype=dtype, as_numpy=True)
+                            dtype=dtype, as_numpy=True, exact_shape=True)
 
     # -- dynamics: one state (n,) or a batch (..., n), compiled once -----------------
     def _evaluate(self, quantity, params, form, named, forward_dynamics_only=False):
