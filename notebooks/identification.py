@@ -59,8 +59,7 @@ keys = jax.random.split(jax.random.PRNGKey(0), 4)
 q = phantom.sample_q(keys[0], (200,))
 qd = jax.random.normal(keys[1], (200, 3))
 qdd = jax.random.normal(keys[2], (200, 3))
-stacked_regressor = jax.jit(lambda a, b, c: identify.stacked_regressor(phantom, a, b, c))
-Y = np.asarray(stacked_regressor(q, qd, qdd))
+Y = np.asarray(identify.stacked_regressor(phantom, q, qd, qdd))  # (600, 17)
 pi = pi_true * np.asarray(jax.random.uniform(keys[3], (17,), minval=0.5, maxval=2.0))
 tau = phantom.inverse_dynamics(q, qd, qdd, params=spec.to_params(jnp.asarray(pi), params))  # (200, 3)
 print("max |Y π − τ| / max |τ| =", float(np.max(np.abs(Y @ pi - np.asarray(tau).ravel())) / np.max(np.abs(tau))))
@@ -170,7 +169,7 @@ print("samples:", traj.q.shape[0], "→ after filtering:", qf.shape[0])
 # standard errors; the truth is known here, so we can report the relative errors.
 
 # %%
-Yd = np.asarray(stacked_regressor(qf, qdf, qddf))
+Yd = np.asarray(identify.stacked_regressor(phantom, qf, qdf, qddf))
 Yb = Yd[:, base.independent]
 weights = np.tile(1.0 / np.asarray(0.01 * u_rms) ** 2, qf.shape[0])
 fit = identify.least_squares(jnp.asarray(Yb), jnp.asarray(u_meas).ravel(), jnp.asarray(weights))
@@ -188,9 +187,9 @@ print("max relative error of the base parameters:", f"{rel.max():.2e}")
 # %%
 prior = jnp.asarray(pi_true) * 1.3  # start and prior 30 % off the truth
 theta0 = spec.physical_inverse(spec.to_params(prior, params))
-theta, pi_phys, hist = jax.jit(lambda th: identify.physically_consistent_fit(
-    jnp.asarray(Yd), jnp.asarray(u_meas).ravel(), lambda t: spec.physical(t, params), th,
-    prior=prior, prior_weight=1e-6, weights=jnp.asarray(weights), steps=10000, learning_rate=0.05))(theta0)
+theta, pi_phys, hist = identify.physically_consistent_fit(
+    jnp.asarray(Yd), jnp.asarray(u_meas).ravel(), lambda t: spec.physical(t, params), theta0,
+    prior=prior, prior_weight=1e-6, weights=jnp.asarray(weights), steps=10000, learning_rate=0.05)
 rel_phys = np.abs(base.project(np.asarray(pi_phys)) - beta_true) / np.abs(beta_true)
 print(f"objective {float(hist[0]):.3g} -> {float(hist[-1]):.3g}")
 print("physically consistent fit: relative errors of the base parameters", " ".join(f"{r:.1e}" for r in rel_phys))
@@ -207,7 +206,7 @@ held = measure(held_coeffs)
 qh, qdh, qddh, _, _ = noisy(held, jax.random.PRNGKey(3), 0.0)
 a = 50
 u_true_h = np.asarray(held.u[a:a + qh.shape[0]])
-Yh = np.asarray(stacked_regressor(qh, qdh, qddh))[:, base.independent]
+Yh = np.asarray(identify.stacked_regressor(phantom, qh, qdh, qddh))[:, base.independent]
 u_pred = (Yh @ np.asarray(fit.estimate)).reshape(-1, 3)
 rmse = np.sqrt(np.mean((u_pred - u_true_h) ** 2)) / np.sqrt(np.mean(u_true_h**2))
 print(f"held-out torque relative RMSE: {rmse:.2e}")
