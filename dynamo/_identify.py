@@ -57,6 +57,9 @@ __all__ = [
 
 
 def _spec(system: System) -> IdentificationSpec:
+    if not isinstance(system, System):
+        raise InputError(f"identification needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
+                         "dynamo.System(L, q_names=(...), params={...}, identification=...)")
     if system.identification is None:
         raise ParameterError(f"system {system.name!r} declares no identification parameters")
     return system.identification

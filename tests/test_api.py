@@ -356,3 +356,8 @@ def test_one_rollout_in_either_layout(cart):
         dynamo.simulate(cart, q, qd, dt=1e-3, steps=2, layout="batch_last")
     with pytest.raises(errors.InputError, match="layout must be one of"):
         dynamo.simulate(cart, q, qd, dt=1e-3, steps=2, layout="soa")
+
+
+def test_identification_says_what_it_needs():
+    with pytest.raises(errors.InputError, match="identification needs a dynamo.System, got function"):
+        dynamo.identify.true_pi(_cart_pole)
