@@ -44,7 +44,7 @@ from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays, joint_
 Array = jax.Array
 
 __all__ = ["Form", "FormData", "Engine", "Linearized", "Jacobian", "ArticulatedBody", "Trigonometric",
-           "FORM_NAMES", "get", "auto", "system_of", "trig_plan", "PLAN_CACHE_ENV", "default_plan_cache",
+           "FORM_NAMES", "get", "auto", "chain_of", "system_of", "trig_plan", "PLAN_CACHE_ENV", "default_plan_cache",
            "AUTO_TRIG_MAX_SAMPLES", "AUTO_TRIG_TRACED_MAX_TERMS", "AUTO_TRIG_TRACED_MAX_SAMPLES",
            "AUTO_TRIG_COMPACT_ABOVE_TERMS"]
 
@@ -56,6 +56,15 @@ def system_of(model) -> System:
     if isinstance(model, System):
         return model
     raise InputError(f"model must be a dynamo System or a SerialArm, got {type(model).__name__}")
+
+
+def chain_of(model) -> Optional[SerialArm]:
+    """The rigid-chain structure of a model: a SerialArm itself, or a System's ``chain``
+    (``None`` for a Lagrangian only)."""
+    if isinstance(model, SerialArm):
+        return model
+    chain = getattr(model, "chain", None)
+    return chain if isinstance(chain, SerialArm) else None
 
 
 class FormData(NamedTuple):
@@ -144,7 +153,7 @@ class Linearized(Form):
 
 
 def _need_chain(form: Form, model) -> None:
-    if not isinstance(model, SerialArm):
+    if chain_of(model) is None:
         raise InputError(f"form {form.name!r} needs a rigid-body chain (SerialArm); "
                          f"{system_of(model).name!r} is a Lagrangian only: use 'linearized'")
 
@@ -163,8 +172,9 @@ class Jacobian(Form):
         _need_chain(self, model)
 
     def mass_matrix_and_bias(self, model, data, q, qd):
-        mass, com, inertia, gravity = inertial_arrays(model.n_dof, data.params, q.dtype)
-        return fastdyn.rigid_body_dynamics(lambda q_: frames(model, q_), q, qd, mass, com, inertia, gravity)
+        arm = chain_of(model)
+        mass, com, inertia, gravity = inertial_arrays(arm.n_dof, data.params, q.dtype)
+        return fastdyn.rigid_body_dynamics(lambda q_: frames(arm, q_), q, qd, mass, com, inertia, gravity)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,9 +199,10 @@ class ArticulatedBody(Form):
         return self.mass_matrix_and_bias(model, data, q, qd)
 
     def forward_dynamics(self, model, data, q, qd, u):
-        mass, com, inertia, gravity = inertial_arrays(model.n_dof, data.params, q.dtype)
+        arm = chain_of(model)
+        mass, com, inertia, gravity = inertial_arrays(arm.n_dof, data.params, q.dtype)
         return fastdyn.articulated_body_forward_dynamics(
-            lambda i, qi: joint_transform(model, i, qi), motion_subspaces(model), q, qd, u,
+            lambda i, qi: joint_transform(arm, i, qi), motion_subspaces(arm), q, qd, u,
             mass, com, inertia, gravity)
 
 
@@ -362,7 +373,7 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
          explain: bool = False) -> Union[Form, Tuple[Form, str]]:
     """The form ``form="auto"`` stands for.
 
-    * a ``SerialArm``: :class:`ArticulatedBody` for q̈ and rollouts
+    * a rigid chain (a ``SerialArm``, or a System read from one): :class:`ArticulatedBody` for q̈ and rollouts
       (``forward_dynamics_only=True``), :class:`Jacobian` for M and the bias;
     * another system: :class:`Trigonometric` where its plan applies (tried once per system,
       for up to 6 angles; the compact program for plans of more than
@@ -374,7 +385,7 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
 
     ``explain=True`` returns ``(form, reason)``, the reason one line of text.
     """
-    if isinstance(model, SerialArm):
+    if chain_of(model) is not None:
         form, why = ((ArticulatedBody(), "a rigid chain: the articulated-body algorithm for q̈")
                      if forward_dynamics_only else
                      (Jacobian(), "a rigid chain: M in Jacobian form, the bias by Newton–Euler"))

@@ -15,7 +15,7 @@ from dynamo._core.extras import require
 from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import as_array, is_concrete, is_concrete_tree
-from dynamo._forms import FORM_NAMES, Engine, Form, FormData, Trigonometric, auto, resolve
+from dynamo._forms import FORM_NAMES, ArticulatedBody, Engine, Form, FormData, Trigonometric, auto, resolve
 from dynamo.errors import InputError, NonFiniteStateError
 from dynamo.systems import System
 from dynamo.systems.serial_arm import SerialArm
@@ -340,7 +340,7 @@ def simulation_form(model, form, traced: bool) -> Form:
     flexible-joint manipulator; ``traced``: parameters traced or batched)."""
     if form == "auto":
         chosen = auto(model, forward_dynamics_only=True, traced=traced)
-        return chosen if isinstance(chosen, Trigonometric) or isinstance(model, SerialArm) else Engine()
+        return chosen if isinstance(chosen, (Trigonometric, ArticulatedBody)) else Engine()
     return resolve(model, form, forward_dynamics_only=True, traced=traced)
 
 

@@ -91,6 +91,9 @@ class System:
         system's valid domain (joint limits, workspace), for experiments and tests.
       identification: optional :class:`IdentificationSpec` (which parameters enter τ
         linearly, and a physically consistent parametrization of them).
+      chain: optional rigid-chain structure the Lagrangian was built from (a
+        :class:`~dynamo.systems.serial_arm.SerialArm`, set by its readers): with one, ``auto``
+        runs the rigid-body forms (articulated-body q̈, Jacobian M and Newton–Euler bias).
 
     The older positional order ``System(name, q_names, lagrangian, params, ...)`` is still
     accepted (a first argument that is a string is the name).
@@ -115,14 +118,15 @@ class System:
     description: str = ""
     sample_q: Optional[Callable[..., Array]] = None
     identification: Optional[IdentificationSpec] = None
+    chain: Any = None
 
     def __init__(self, *args, **kwargs):
         if args and isinstance(args[0], str):  # the older order: (name, q_names, lagrangian, params, ...)
             order = ("name", "q_names", "lagrangian", "params", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification")
+                     "positive_params", "description", "sample_q", "identification", "chain")
         else:
             order = ("lagrangian", "q_names", "params", "name", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification")
+                     "positive_params", "description", "sample_q", "identification", "chain")
         if len(args) > len(order):
             raise TypeError(f"System takes at most {len(order)} positional arguments, got {len(args)}")
         given = dict(zip(order, args))
@@ -137,7 +141,7 @@ class System:
             if f not in given:
                 raise InputError(f"System needs {f}: System(L, q_names=(...), params={{...}})")
         values = dict(name="system", params={}, param_units={}, force=None, input_map=None, positive_params=(),
-                      description="", sample_q=None, identification=None)
+                      description="", sample_q=None, identification=None, chain=None)
         values.update(given)
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
         for k, v in values.items():

@@ -282,6 +282,7 @@ def from_mjcf(path_or_xml: str, name: Optional[str] = None) -> SerialArm:
         positive_params=tuple(f"m{i}" for i in range(1, n + 1)),
         description=f"{n}-link serial arm of hinge joints (MJCF {name})",
         sample_q=_sampler(ranges),
+        chain=arm,
     )
     object.__setattr__(arm, "system", system)
     return arm
