@@ -294,10 +294,10 @@ def generate(n: int, seed: int = 0) -> SerialArm:
     Joint axes cycle z, y, y (a yaw joint, then pitch joints, like ``arm6.xml``); links are
     0.08–0.45 m long with masses falling from about 8 kg to 0.2 kg along the chain; each
     body's inertia is that of a box of random proportions about its centre of mass, turned by
-    a random rotation (a full tensor). Written by :func:`dynamo._mjcf.mjcf_from_model`
+    a random rotation (a full tensor). Written by :func:`dynamo._core.mjcf.mjcf_from_model`
     (explicit inertials, contact off, RK4, dt = 1 ms) and read back with :func:`from_mjcf`.
     """
-    from dynamo._mjcf import mjcf_from_model
+    from dynamo._core.mjcf import mjcf_from_model
 
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or not N_MIN <= n <= N_MAX:
         raise InputError(f"n must be an integer in {N_MIN}..{N_MAX}, got {n!r}")
