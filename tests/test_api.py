@@ -361,3 +361,16 @@ def test_one_rollout_in_either_layout(cart):
 def test_identification_says_what_it_needs():
     with pytest.raises(errors.InputError, match="identification needs a dynamo.System, got function"):
         dynamo.identify.true_pi(_cart_pole)
+
+
+def test_a_system_read_from_a_chain_runs_the_rigid_body_forms():
+    from dynamo.systems import serial_arm
+
+    arm = serial_arm.generate(2, seed=0)
+    s = arm.system
+    assert s.chain is arm
+    assert forms.auto(s) == forms.Jacobian() and forms.auto(s, forward_dynamics_only=True) == forms.ArticulatedBody()
+    q, qd, u = _rng_states(2, (3,), seed=6)
+    np.testing.assert_allclose(s.forward_dynamics(q, qd, u), s.forward_dynamics(q, qd, u, form="engine"),
+                               rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(s.mass_matrix(q), s.mass_matrix(q, form="engine"), rtol=1e-12, atol=1e-14)
