@@ -247,7 +247,8 @@ class CompiledDynamics:
     def forward_dynamics(self, q, qd, u, params=None, *, layout: str = "batch_first") -> Array:
         """q̈ ``(..., n)`` under the input ``u`` (the generalized force when the system has no
         input map; the rigid-chain forms take τ and have no passive force)."""
-        return self._call("forward_dynamics", layout, params, ("q", q), ("qd", qd), ("u", u))
+        m = system_of(self.model).n_inputs
+        return self._call("forward_dynamics", layout, params, ("q", q), ("qd", qd), ("u", u, m))
 
     def inverse_dynamics(self, q, qd, qdd, params=None, *, layout: str = "batch_first") -> Array:
         """``τ = M q̈ + b − passive force`` ``(..., n)``."""
@@ -259,8 +260,7 @@ class CompiledDynamics:
 
 
 def _as(a, dtype):
-    if isinstance(a, np.ndarray):
-        return a if a.dtype == dtype else a.astype(dtype)
+    """``a`` (a NumPy array, a JAX array or a tracer) in ``dtype``, without a copy if it is."""
     return a if a.dtype == dtype else a.astype(dtype)
 
 
