@@ -189,8 +189,8 @@ class CompiledDynamics:
         published values, prepared once and kept)."""
         if params is None:
             if self._published is None:
-                with jax.ensure_compile_time_eval():  # constants, also when first called under a user's jit
-                    data = self._prepare(None)
+                data = self._prepare(None)  # concrete work (the forms run theirs at compile time)
+                with jax.ensure_compile_time_eval():  # device arrays, also when first called under a user's jit
                     data = jax.tree_util.tree_map(lambda v: jax.device_put(np.asarray(v, self.dtype)), data)
                 self._published = data
             return self._published

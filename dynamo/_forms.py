@@ -259,13 +259,29 @@ def _per_model(per_model: int = 64):
 
 
 @_per_model(1)
+def _published_key(model) -> str:
+    """:func:`dynamo._core.trigpoly.plan_key` of the model's Lagrangian at its published
+    parameters (the plan's and the published coefficients' files), traced once per model
+    outside compile-time eval, where L's constant work would run op by op (~10x slower)."""
+    s = system_of(model)
+    return trigpoly.plan_key(s.lagrangian, s.n_dof, dict(s.params))
+
+
+@_per_model(1)
 def trig_plan(model) -> trigpoly.TrigPlan:
     """The trigonometric forms' static structure for ``model`` (found and checked once, at
     the published parameters and perturbed ones; ``InputError`` where the form does not
     apply), kept in the folder :data:`PLAN_CACHE_ENV` names, if any."""
     s = system_of(model)
+    cache_dir, key = _plan_cache_dir(), None
+    if cache_dir is not None:
+        key = _published_key(model)
+        kept = trigpoly.kept_plan(key, s.n_dof, cache_dir)
+        if kept is not None:
+            return kept
     with jax.ensure_compile_time_eval():  # concrete work, also when first called under a user's jit
-        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name), cache_dir=_plan_cache_dir())
+        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name), cache_dir=cache_dir,
+                             key=key)
 
 
 @_per_model(64)
@@ -275,12 +291,12 @@ def _concrete_coefficients(model, dtype_name: str, items: tuple):
     work = jnp.float64 if jax.config.jax_enable_x64 else dtype_name
     p = {k: np.asarray(v, work) for k, v in items}
     tp = trig_plan(model)
+    # kept across processes only at the published values (one file per system, not one per
+    # parameter set a loop visits), under the plan's key
+    cache_dir = _plan_cache_dir() if items == param_items(s.params) else None
+    key = _published_key(model) if cache_dir is not None else None
     with jax.ensure_compile_time_eval():  # concrete: computed now, also under a user's jit
-        # kept across processes only at the published values (one file per system, not one
-        # per parameter set a loop visits)
-        published = items == param_items(s.params)
-        coef = trigpoly.checked_coefficients(tp, s.lagrangian, p, name=repr(s.name),
-                                             cache_dir=_plan_cache_dir() if published else None)
+        coef = trigpoly.checked_coefficients(tp, s.lagrangian, p, name=repr(s.name), cache_dir=cache_dir, key=key)
         out = np.asarray(coef, dtype_name)
     out.setflags(write=False)  # shared by every call
     return out

@@ -49,7 +49,7 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["TrigPlan", "plan", "plan_key", "check", "coefficients", "checked_coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
+__all__ = ["TrigPlan", "plan", "plan_key", "kept_plan", "check", "coefficients", "checked_coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
 
 # Per-coordinate bases and the derivative of each basis function as (index, factor).
 _PERIODIC = 5  # 1, cos q, sin q, cos 2q, sin 2q
@@ -187,7 +187,7 @@ def _dtype(params):
 
 
 def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the system",
-         cache_dir: Optional[str] = None) -> TrigPlan:
+         cache_dir: Optional[str] = None, key: Optional[str] = None) -> TrigPlan:
     """Find and check the trigonometric-polynomial structure of ``L`` (concrete work, once).
 
     Coordinates whose M and V are 2π-periodic get the trigonometric basis, the others the
@@ -203,6 +203,8 @@ def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the sy
       name: used in error messages.
       cache_dir: a folder where the outcome (the plan, or the reason it does not apply) is
         kept across processes, under :func:`plan_key`; ``None``: not kept.
+      key: :func:`plan_key` of these arguments, if the caller has it (computed here
+        otherwise).
 
     Raises:
       InputError: when the interpolant does not reproduce M and V at random configurations,
@@ -211,7 +213,7 @@ def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the sy
     """
     if cache_dir is None:
         return _find_plan(L, n, params, seed, name)
-    path = os.path.join(cache_dir, plan_key(L, n, params, seed) + ".json")
+    path = os.path.join(cache_dir, (key or plan_key(L, n, params, seed)) + ".json")
     kept = _load_plan(path, n)
     if kept is None:
         try:
@@ -244,6 +246,16 @@ def plan_key(L: Callable, n: int, params: Any, seed: int = 0) -> str:
     h.update(repr((_PLAN_FORMAT, jax.__version__, str(np.dtype(dtype)), n, seed, values, _PERIODIC, _POLY,
                    _POLY_NODES.tolist(), _KEEP, _CHECK_RTOL, _CHECK_RTOL_FLOAT32, _RATE)).encode())
     return h.hexdigest()
+
+
+def kept_plan(key: str, n: int, cache_dir: str) -> Optional[TrigPlan]:
+    """The plan :func:`plan` kept in ``cache_dir`` under ``key`` (:func:`plan_key`;
+    ``InputError`` if what was kept is the reason it does not apply), or ``None`` if none is
+    kept."""
+    kept = _load_plan(os.path.join(cache_dir, key + ".json"), n)
+    if isinstance(kept, str):
+        raise InputError(kept)
+    return kept
 
 
 def _load_plan(path: str, n: int):
@@ -288,15 +300,15 @@ def _write_atomically(path: str, write: Callable) -> None:
 
 
 def checked_coefficients(tp: TrigPlan, L: Callable, params: Any, *, name: str = "the system",
-                         cache_dir: Optional[str] = None) -> Array:
+                         cache_dir: Optional[str] = None, key: Optional[str] = None) -> Array:
     """:func:`coefficients` at concrete ``params``, checked there (:func:`check`), kept in
     ``cache_dir`` (if given) under the key of ``L`` at these parameters and the plan: a
     process that finds them there skips the grid's sampling and the check, and compiles
-    neither."""
+    neither. ``key``: :func:`plan_key` of ``(L, tp.n, params)`` if the caller has it."""
     dtype = _dtype(params)
     path = None
     if cache_dir is not None:
-        key = hashlib.sha256(f"{plan_key(L, tp.n, params)}{tp!r}{np.dtype(dtype)}".encode()).hexdigest()
+        key = hashlib.sha256(f"{key or plan_key(L, tp.n, params)}{tp!r}{np.dtype(dtype)}".encode()).hexdigest()
         path = os.path.join(cache_dir, key + ".npy")
         try:
             kept = np.load(path)

@@ -18,6 +18,56 @@ Array = jax.Array
 __all__ = ["System", "IdentificationSpec"]
 
 
+class _StrictState:
+    """A traced state ``(n,)`` that indexes like NumPy (an index past the end is an
+    ``IndexError``; JAX would clamp it) and otherwise behaves as the array it wraps: the
+    operators, ``jnp`` functions (``__jax_array__``) and attributes pass through."""
+
+    __array_ufunc__ = None  # NumPy defers to our reflected operators
+
+    def __init__(self, x):
+        self._x = x
+
+    def _check(self, index):
+        first = index[0] if isinstance(index, tuple) and index else index
+        n = self._x.shape[0]
+        if isinstance(first, (int, np.integer)) and not isinstance(first, bool) and not -n <= first < n:
+            raise IndexError(f"index {first} is out of bounds for axis 0 with size {n}")
+
+    def __getitem__(self, index):
+        self._check(index)
+        return self._x[index]
+
+    def __iter__(self):
+        return (self._x[i] for i in range(self._x.shape[0]))
+
+    def __len__(self):
+        return self._x.shape[0]
+
+    def __jax_array__(self):
+        return self._x
+
+    def __getattr__(self, name):
+        return getattr(self._x, name)
+
+
+def _unwrap(v):
+    return v._x if isinstance(v, _StrictState) else v
+
+
+for _name in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow", "matmul"):
+    setattr(_StrictState, f"__{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
+        f"__{_name}__"))
+    setattr(_StrictState, f"__r{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
+        f"__r{_name}__"))
+for _name in ("lt", "le", "gt", "ge", "eq", "ne"):
+    setattr(_StrictState, f"__{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
+        f"__{_name}__"))
+for _name in ("neg", "pos", "abs"):
+    setattr(_StrictState, f"__{_name}__", (lambda op: lambda self: getattr(self._x, op)())(f"__{_name}__"))
+del _name
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class IdentificationSpec:
     """How a system's torques depend linearly on a parameter vector π (for identification).
@@ -182,17 +232,16 @@ class System:
             raise InputError(f"system {self.name!r}: the Lagrangian must return a scalar {where}, got shape "
                              f"{getattr(out, 'shape', type(out).__name__)}")
         # JAX clamps a static index past the end (q[1] of a (1,) array reads q[0]), so a
-        # q_names one short passes the abstract check: NumPy states index strictly
-        probe = np.full(n, 0.1, np.float32)  # float32: no truncation warnings without x64
+        # q_names one short passes the check above: trace again with states that index
+        # strictly (abstract again, no FLOPs)
         try:
-            self.lagrangian(probe, probe, dict(self.params))
-        except (IndexError, ValueError) as err:
-            if isinstance(err, ValueError) and "unpack" not in str(err):
-                return
+            jax.eval_shape(lambda a, b, p: self.lagrangian(_StrictState(a), _StrictState(b), p), x, x,
+                           dict(self.params))
+        except IndexError as err:
             first = (str(err).splitlines() or [type(err).__name__])[0][:200]
             raise InputError(f"system {self.name!r}: the Lagrangian indexes past the state {where}: "
-                             f"{type(err).__name__}: {first}") from None
-        except Exception:  # noqa: BLE001  (L may need JAX arrays, e.g. q.at[...]: the abstract check stands)
+                             f"IndexError: {first}") from None
+        except Exception:  # noqa: BLE001  (L may need a true JAX array, e.g. in lax.scan: the check above stands)
             return
 
     # -- metadata -----------------------------------------------------------------
