@@ -374,3 +374,28 @@ def test_a_system_read_from_a_chain_runs_the_rigid_body_forms():
     np.testing.assert_allclose(s.forward_dynamics(q, qd, u), s.forward_dynamics(q, qd, u, form="engine"),
                                rtol=1e-11, atol=1e-11)
     np.testing.assert_allclose(s.mass_matrix(q), s.mass_matrix(q, form="engine"), rtol=1e-12, atol=1e-14)
+
+
+def test_a_kept_plan_and_coefficients_are_loaded_without_sampling(tmp_path, monkeypatch):
+    """With DYNAMO_PLAN_CACHE set, a new process (here: a new System of the same L, the
+    forms' caches emptied) loads the plan and the published coefficients from their files:
+    neither the grid sampler nor the coefficient fit runs again; the values are equal."""
+    from dynamo import _forms
+    from dynamo._core import trigpoly
+
+    monkeypatch.setenv("DYNAMO_PLAN_CACHE", str(tmp_path))
+    q, qd, u = (x[0] for x in _rng_states(2, (1,), seed=8))
+    first = dynamo.System(_cart_pole, q_names=("x", "theta"), params=CART, name="cart_a")
+    ref = first.forward_dynamics(q, qd, u, form="trigonometric")
+    assert len(list(tmp_path.glob("*.json"))) == 1 and len(list(tmp_path.glob("*.npy"))) == 1
+
+    def refuse(*args, **kw):
+        raise AssertionError("recomputed although kept")
+
+    monkeypatch.setattr(trigpoly, "_find_plan", refuse)
+    monkeypatch.setattr(trigpoly, "coefficients", refuse)
+    for cache in (_forms.trig_plan, _forms._concrete_coefficients, _forms._lagrangian_choice):
+        cache.cache_clear()
+    second = dynamo.System(_cart_pole, q_names=("x", "theta"), params=CART, name="cart_b")
+    assert forms.auto(second) == forms.Trigonometric()
+    np.testing.assert_array_equal(second.forward_dynamics(q, qd, u, form="trigonometric"), ref)
