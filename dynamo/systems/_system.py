@@ -52,7 +52,7 @@ class _StrictState:
 
 
 def _unwrap(v):
-    return v._x if isinstance(v, _StrictState) else v
+    return v.__jax_array__() if isinstance(v, _StrictState) else v
 
 
 for _name in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow", "matmul"):
