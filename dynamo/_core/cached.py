@@ -41,13 +41,19 @@ _STRONG_MAX = 32
 _LOCK = threading.Lock()
 
 
+def _forces(name: str, force, input_map) -> dict:
+    """The passive-force and input-map keywords the engine function ``name`` takes."""
+    out = {}
+    if name in ("inverse_dynamics", "forward_dynamics"):
+        out["force"] = force
+    if name == "forward_dynamics":
+        out["input_map"] = input_map
+    return out
+
+
 def _program(name: str, L: Callable, force, input_map):
     fn = getattr(engine, name)
-    extra = {}
-    if name in ("inverse_dynamics", "forward_dynamics"):
-        extra["force"] = force
-    if name == "forward_dynamics":
-        extra["input_map"] = input_map
+    extra = _forces(name, force, input_map)
     try:
         if inspect.ismethod(L):
             raise TypeError
@@ -150,12 +156,7 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
         # L branches in Python on values: it cannot be compiled; run it op by op (slow)
         warnings.warn(f"dynamo.{name}: L branches on values (Python if/while on arrays), so it runs op by op "
                       "without compiling; use jnp.where for a compiled program", UserWarning, stacklevel=3)
-        extra = {}
-        if name in ("inverse_dynamics", "forward_dynamics"):
-            extra["force"] = force
-        if name == "forward_dynamics":
-            extra["input_map"] = input_map
-        out = getattr(engine, name)(L, *checked, params, **extra)
+        out = getattr(engine, name)(L, *checked, params, **_forces(name, force, input_map))
     except (TypeError, ValueError, IndexError) as err:
         if isinstance(err, InputError):
             raise
