@@ -39,7 +39,8 @@ from dynamo._core import engine, fastdyn, trigpoly
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo.errors import InputError
 from dynamo.systems import System
-from dynamo.systems.serial_arm import SerialArm, frames, inertial_arrays, joint_transform, motion_subspaces
+from dynamo.systems.rigid_tree import RigidTree
+from dynamo.systems.serial_arm import SerialArm
 
 Array = jax.Array
 
@@ -58,13 +59,14 @@ def system_of(model) -> System:
     raise InputError(f"model must be a dynamo System or a SerialArm, got {type(model).__name__}")
 
 
-def chain_of(model) -> Optional[SerialArm]:
-    """The rigid-chain structure of a model: a SerialArm itself, or a System's ``chain``
-    (``None`` for a Lagrangian only)."""
+def chain_of(model) -> Optional[Union[SerialArm, RigidTree]]:
+    """The rigid-body structure of a model: a SerialArm itself, or a System's ``chain`` (a
+    SerialArm or a :class:`~dynamo.systems.rigid_tree.RigidTree`, e.g. read from URDF);
+    ``None`` for a Lagrangian only."""
     if isinstance(model, SerialArm):
         return model
     chain = getattr(model, "chain", None)
-    return chain if isinstance(chain, SerialArm) else None
+    return chain if isinstance(chain, (SerialArm, RigidTree)) else None
 
 
 class FormData(NamedTuple):
@@ -154,15 +156,25 @@ class Linearized(Form):
 
 def _need_chain(form: Form, model) -> None:
     if chain_of(model) is None:
-        raise InputError(f"form {form.name!r} needs a rigid-body chain (SerialArm); "
+        raise InputError(f"form {form.name!r} needs a rigid-body tree (a SerialArm, or a System read from URDF/MJCF); "
                          f"{system_of(model).name!r} is a Lagrangian only: use 'linearized'")
+
+
+def _passive(tree, data: FormData, q: Array, qd: Array):
+    """``(armature (n,) or None, passive force (n, *b) or None)`` of a rigid tree: the
+    tree's own joint terms, elementwise (so batch-last stacks need no vmap)."""
+    if not tree.has_passive():
+        return None, None
+    armature, _, _ = tree.joint_parameters(data.params, q.dtype)
+    return armature, tree.passive_force(q, qd, data.params)
 
 
 @dataclasses.dataclass(frozen=True)
 class Jacobian(Form):
-    """Rigid-body chains (``SerialArm``) only: M in Jacobian form and the bias in
-    Newton–Euler form from forward JVPs of the body frames (no reverse mode); takes τ, no
-    passive force (:func:`dynamo._core.fastdyn.rigid_body_dynamics`)."""
+    """Rigid-body trees only: M in Jacobian form and the bias in Newton–Euler form from
+    forward JVPs of the body frames (no reverse mode)
+    (:func:`dynamo._core.fastdyn.rigid_body_dynamics`); takes τ and applies the tree's own
+    armature, damping and friction loss (not a System ``force``)."""
 
     name: ClassVar[str] = "jacobian"
     native_batch_last: ClassVar[bool] = True
@@ -172,38 +184,65 @@ class Jacobian(Form):
         _need_chain(self, model)
 
     def mass_matrix_and_bias(self, model, data, q, qd):
-        arm = chain_of(model)
-        mass, com, inertia, gravity = inertial_arrays(arm.n_dof, data.params, q.dtype)
-        return fastdyn.rigid_body_dynamics(lambda q_: frames(arm, q_), q, qd, mass, com, inertia, gravity)
+        tree = chain_of(model)
+        mass, com, inertia, gravity = tree.inertial_arrays(data.params, q.dtype)
+        M, b = fastdyn.rigid_body_dynamics(tree.frames, q, qd, mass, com, inertia, gravity)
+        armature, _ = _passive(tree, data, q, qd)
+        if armature is not None:
+            M = M + fastdyn.tail(jnp.diag(armature), q.ndim - 1)
+        return M, b
+
+    def forward_dynamics(self, model, data, q, qd, u):
+        M, b = self.mass_matrix_and_bias(model, data, q, qd)
+        _, passive = _passive(chain_of(model), data, q, qd)
+        return fastdyn.solve(M, u - b if passive is None else u + passive - b)
+
+    def inverse_dynamics(self, model, data, q, qd, qdd):
+        M, b = self.mass_matrix_and_bias(model, data, q, qd)
+        tau = jnp.einsum("ij...,j...->i...", M, qdd) + b
+        _, passive = _passive(chain_of(model), data, q, qd)
+        return tau if passive is None else tau - passive
 
 
 @dataclasses.dataclass(frozen=True)
 class ArticulatedBody(Form):
-    """Rigid-body chains only, q̈ only: the articulated-body algorithm, O(n), unrolled over
-    the links, no factorization (:func:`dynamo._core.fastdyn.articulated_body_forward_dynamics`);
-    takes τ, no passive force."""
+    """Rigid-body trees only, the recursive algorithms over the tree, unrolled over the
+    bodies, no derivatives (:mod:`dynamo._core.fastdyn`): q̈ by the articulated-body
+    algorithm (O(n), no factorization), τ and the bias by recursive Newton–Euler, M by the
+    composite-rigid-body algorithm. Takes τ and applies the tree's own armature, damping
+    and friction loss (not a System ``force``)."""
 
     name: ClassVar[str] = "aba"
-    gives_mass_matrix: ClassVar[bool] = False
     native_batch_last: ClassVar[bool] = True
     applies_forces: ClassVar[bool] = False
 
     def check(self, model):
         _need_chain(self, model)
 
+    @staticmethod
+    def _structure(model, data, q):
+        tree = chain_of(model)
+        inertia6, gravity = tree.spatial_inertias(data.params, q.dtype)
+        return tree, (tree.joint_transform, tree.motion_subspaces()), inertia6, gravity
+
     def mass_matrix_and_bias(self, model, data, q, qd):
-        raise InputError("form 'aba' gives q̈ only (forward_dynamics, rollouts); "
-                         "for M and the bias use form 'jacobian'")
+        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
+        armature, _ = _passive(tree, data, q, qd)
+        M = fastdyn.mass_matrix_tree(jt, S, q, inertia6, tree.parent, armature)
+        b = fastdyn.inverse_dynamics_tree(jt, S, q, qd, jnp.zeros_like(q), inertia6, gravity, tree.parent)
+        return M, b
 
     def inverse_dynamics(self, model, data, q, qd, qdd):
-        return self.mass_matrix_and_bias(model, data, q, qd)
+        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
+        armature, passive = _passive(tree, data, q, qd)
+        tau = fastdyn.inverse_dynamics_tree(jt, S, q, qd, qdd, inertia6, gravity, tree.parent, armature)
+        return tau if passive is None else tau - passive
 
     def forward_dynamics(self, model, data, q, qd, u):
-        arm = chain_of(model)
-        mass, com, inertia, gravity = inertial_arrays(arm.n_dof, data.params, q.dtype)
-        return fastdyn.articulated_body_forward_dynamics(
-            lambda i, qi: joint_transform(arm, i, qi), motion_subspaces(arm), q, qd, u,
-            mass, com, inertia, gravity)
+        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
+        armature, passive = _passive(tree, data, q, qd)
+        tau = u if passive is None else u + passive
+        return fastdyn.articulated_body_forward_dynamics(jt, S, q, qd, tau, inertia6, gravity, tree.parent, armature)
 
 
 #: Environment variable naming a folder where trigonometric plans (and the reason one does
@@ -389,7 +428,7 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
          explain: bool = False) -> Union[Form, Tuple[Form, str]]:
     """The form ``form="auto"`` stands for.
 
-    * a rigid chain (a ``SerialArm``, or a System read from one): :class:`ArticulatedBody` for q̈ and rollouts
+    * a rigid-body tree (a ``SerialArm``, or a System read from MJCF or URDF): :class:`ArticulatedBody` for q̈ and rollouts
       (``forward_dynamics_only=True``), :class:`Jacobian` for M and the bias;
     * another system: :class:`Trigonometric` where its plan applies (tried once per system,
       for up to 6 angles; the compact program for plans of more than
@@ -402,9 +441,9 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
     ``explain=True`` returns ``(form, reason)``, the reason one line of text.
     """
     if chain_of(model) is not None:
-        form, why = ((ArticulatedBody(), "a rigid chain: the articulated-body algorithm for q̈")
+        form, why = ((ArticulatedBody(), "a rigid-body tree: the articulated-body algorithm for q̈")
                      if forward_dynamics_only else
-                     (Jacobian(), "a rigid chain: M in Jacobian form, the bias by Newton–Euler"))
+                     (Jacobian(), "a rigid-body tree: M in Jacobian form, the bias by Newton–Euler"))
     else:
         n = system_of(model).n_dof
         if traced and trigpoly.max_grid_samples(n) > AUTO_TRIG_TRACED_MAX_SAMPLES:

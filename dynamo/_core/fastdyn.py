@@ -37,9 +37,9 @@ from dynamo._core import engine
 
 Array = jax.Array
 
-__all__ = ["articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX", "lagrangian_dynamics",
-           "matmul_trailing", "matvec_trailing", "rigid_body_dynamics", "rigid_body_mass_matrix", "solve",
-           "tail"]
+__all__ = ["articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX", "inverse_dynamics_tree",
+           "lagrangian_dynamics", "mass_matrix_tree", "matmul_trailing", "matvec_trailing", "rigid_body_dynamics",
+           "rigid_body_mass_matrix", "solve", "spatial_inertias", "spatial_inertias_com", "tail"]
 
 #: Largest n for which :func:`solve` unrolls the Cholesky factorization.
 UNROLL_MAX = 12
@@ -225,7 +225,7 @@ def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com:
 
 
 # ---------------------------------------------------------------------------
-# Articulated-body algorithm (Featherstone 2008, Table 7.1), unrolled over the links
+# Rigid-body-tree algorithms (Featherstone 2008: ABA, RNEA, CRBA), unrolled over the bodies
 # ---------------------------------------------------------------------------
 
 def _spatial_inertia(m: Array, c: Array, I_c: Array) -> Array:
@@ -256,62 +256,152 @@ def _cross_force(v: Array, f: Array) -> Array:
     return jnp.concatenate([_cross(v[:3], f[:3]) + _cross(v[3:], f[3:]), _cross(v[:3], f[3:])])
 
 
-def articulated_body_forward_dynamics(joint_transform: Callable, S: Array, q: Array, qd: Array,
-                                      tau: Array, mass: Array, com: Array, inertia: Array,
-                                      gravity: Array) -> Array:
-    """``q̈ = M⁻¹ (τ − C q̇ − G)`` of a serial chain of 1-DOF joints by the articulated-body
-    algorithm: O(n), no mass matrix, no factorization, no derivatives.
+def spatial_inertias(mass: Array, first_moment: Array, inertia_origin: Array) -> Array:
+    """``(k, 6, 6)`` spatial inertias at the body origins from the standard inertial
+    parameters: ``[[I_o, [h]×], [[h]×ᵀ, m 1]]`` (``m (k,)`` kg, ``h = m c (k, 3)`` kg m,
+    ``I_o (k, 3, 3)`` kg m² about the body origin, body axes). No division by the mass, so
+    massless bodies are fine."""
+    hx = jax.vmap(lambda h: _skew(h[:, None])[..., 0])(first_moment)
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=first_moment.dtype), hx.shape)
+    top = jnp.concatenate([inertia_origin, hx], axis=2)
+    bottom = jnp.concatenate([jnp.swapaxes(hx, 1, 2), mass[:, None, None] * eye], axis=2)
+    return jnp.concatenate([top, bottom], axis=1)
 
-    The three passes are unrolled over the links in Python (n is small); every operation is
+
+def spatial_inertias_com(mass: Array, com: Array, inertia_com: Array) -> Array:
+    """``(k, 6, 6)`` spatial inertias from masses, centres of mass and central inertias."""
+    return jax.vmap(_spatial_inertia)(mass, com, inertia_com)
+
+
+def _parents(parent, n):
+    return tuple(range(-1, n - 1)) if parent is None else tuple(int(p) for p in parent)
+
+
+def articulated_body_forward_dynamics(joint_transform: Callable, S: Array, q: Array, qd: Array,
+                                      tau: Array, inertia6: Array, gravity: Array, parent=None,
+                                      armature: Optional[Array] = None) -> Array:
+    """``q̈ = M⁻¹ (τ − C q̇ − G)`` of a kinematic tree of 1-DOF joints by the articulated-body
+    algorithm (Featherstone 2008, Table 7.1): O(n), no mass matrix, no factorization, no
+    derivatives.
+
+    The three passes are unrolled over the bodies in Python (n is small); every operation is
     an elementwise product or a reduction over an axis of length ≤ 6, broadcast over the
     trailing batch axes, so one state ``q (n,)`` and a batch-last stack ``q (n, *b)`` run the
-    same code. Same dynamics as :func:`rigid_body_dynamics` (bodies with the inertial
-    parameters below, world gravity), tested against the engine to 1e-12.
+    same code. Same dynamics as :func:`rigid_body_dynamics` and :func:`inverse_dynamics_tree`,
+    tested against the engine to 1e-12.
 
     Args:
       joint_transform: ``(i, q_i (*b)) ↦ (R (3, 3, *b), t (3, *b))``, body ``i``'s frame in
-        its parent's (the world for ``i = 0``): ``x_parent = R x_body + t``.
+        its parent's (the world for a root body): ``x_parent = R x_body + t``.
       S: ``(n, 6)`` joint motion subspaces in body axes, angular part first (a hinge about
-        unit axis ``a`` through point ``p``: ``(a, p × a)``); constant.
-      q, qd, tau: ``(n, *b)`` rad, rad/s, N m (joint torques).
-      mass ``(n,)`` kg, com ``(n, 3)`` m (body axes), inertia ``(n, 3, 3)`` kg m² about the
-        centre of mass in body axes, gravity ``(3,)`` m/s² in the world (unbatched).
+        unit axis ``a`` through point ``p``: ``(a, p × a)``; a slide along ``a``: ``(0, a)``).
+      q, qd, tau: ``(n, *b)`` rad or m, rad/s or m/s, N m or N.
+      inertia6: ``(n, 6, 6)`` spatial inertias at the body origins (:func:`spatial_inertias`),
+        gravity ``(3,)`` m/s² in the world (unbatched).
+      parent: ``parent[i] < i`` the parent body of body ``i`` (−1: the world); default a chain.
+      armature: optional ``(n,)`` reflected rotor inertias (kg m² or kg), added to ``M``'s
+        diagonal.
 
     Returns:
-      ``q̈ (n, *b)`` rad/s².
+      ``q̈ (n, *b)``.
     """
     n = q.shape[0]
     nb = q.ndim - 1
+    parent = _parents(parent, n)
     S = jnp.asarray(S, q.dtype)
     s_col = [tail(S[i], nb) for i in range(n)]  # (6, *1)
     X, c, U, D, u = [None] * n, [None] * n, [None] * n, [None] * n, [None] * n
-    IA, pA = [None] * n, [None] * n
-    v = None
+    IA, pA, v = [None] * n, [None] * n, [None] * n
     for i in range(n):  # pass 1: velocities, velocity-product accelerations, bias forces
         X[i] = _motion_transform(*joint_transform(i, q[i]))
         vj = s_col[i] * qd[i][None]
-        v = vj if v is None else matvec_trailing(X[i], v) + vj
-        c[i] = _cross_motion(v, vj)
-        I_i = tail(_spatial_inertia(mass[i], com[i], inertia[i]), nb)
+        v[i] = vj if parent[i] < 0 else matvec_trailing(X[i], v[parent[i]]) + vj
+        c[i] = _cross_motion(v[i], vj)
+        I_i = tail(inertia6[i].astype(q.dtype), nb)
         IA[i] = I_i
-        pA[i] = _cross_force(v, matvec_trailing(I_i, v))
+        pA[i] = _cross_force(v[i], matvec_trailing(I_i, v[i]))
     for i in reversed(range(n)):  # pass 2: articulated inertias and bias forces
         U[i] = matvec_trailing(IA[i], s_col[i])
         D[i] = (s_col[i] * U[i]).sum(0)
+        if armature is not None:
+            D[i] = D[i] + armature[i]
         u[i] = tau[i] - (s_col[i] * pA[i]).sum(0)
-        if i > 0:
+        p = parent[i]
+        if p >= 0:
             Ia = IA[i] - U[i][:, None] * U[i][None, :] / D[i]
             pa = pA[i] + matvec_trailing(Ia, c[i]) + U[i] * (u[i] / D[i])[None]
             XT = _transpose(X[i])
-            IA[i - 1] = IA[i - 1] + matmul_trailing(XT, matmul_trailing(Ia, X[i]))
-            pA[i - 1] = pA[i - 1] + matvec_trailing(XT, pa)
-    a = tail(jnp.concatenate([jnp.zeros(3, q.dtype), -gravity.astype(q.dtype)]), nb)  # base: −g
-    qdd = [None] * n
+            IA[p] = IA[p] + matmul_trailing(XT, matmul_trailing(Ia, X[i]))
+            pA[p] = pA[p] + matvec_trailing(XT, pa)
+    a_base = tail(jnp.concatenate([jnp.zeros(3, q.dtype), -gravity.astype(q.dtype)]), nb)  # base: −g
+    a, qdd = [None] * n, [None] * n
     for i in range(n):  # pass 3: accelerations
-        a = matvec_trailing(X[i], a) + c[i]
-        qdd[i] = (u[i] - (U[i] * a).sum(0)) / D[i]
-        a = a + s_col[i] * qdd[i][None]
+        a_i = matvec_trailing(X[i], a_base if parent[i] < 0 else a[parent[i]]) + c[i]
+        qdd[i] = (u[i] - (U[i] * a_i).sum(0)) / D[i]
+        a[i] = a_i + s_col[i] * qdd[i][None]
     return jnp.stack(qdd)
+
+
+def inverse_dynamics_tree(joint_transform: Callable, S: Array, q: Array, qd: Array, qdd: Array,
+                          inertia6: Array, gravity: Array, parent=None,
+                          armature: Optional[Array] = None) -> Array:
+    """``τ = M q̈ + C q̇ + G`` of a kinematic tree by recursive Newton–Euler (Featherstone
+    2008, Table 5.1), unrolled over the bodies, trailing batch axes as in
+    :func:`articulated_body_forward_dynamics` (same arguments; ``qdd (n, *b)``). With
+    ``qdd = 0`` it is the bias ``C q̇ + G``; with ``qd = qdd = 0`` the gravity vector G."""
+    n = q.shape[0]
+    nb = q.ndim - 1
+    parent = _parents(parent, n)
+    S = jnp.asarray(S, q.dtype)
+    s_col = [tail(S[i], nb) for i in range(n)]
+    a_base = tail(jnp.concatenate([jnp.zeros(3, q.dtype), -gravity.astype(q.dtype)]), nb)
+    X, v, a, f = [None] * n, [None] * n, [None] * n, [None] * n
+    for i in range(n):  # forward: velocities, accelerations, body forces
+        X[i] = _motion_transform(*joint_transform(i, q[i]))
+        vj = s_col[i] * qd[i][None]
+        p = parent[i]
+        v[i] = vj if p < 0 else matvec_trailing(X[i], v[p]) + vj
+        a[i] = (matvec_trailing(X[i], a_base if p < 0 else a[p]) + s_col[i] * qdd[i][None]
+                + _cross_motion(v[i], vj))
+        I_i = tail(inertia6[i].astype(q.dtype), nb)
+        f[i] = matvec_trailing(I_i, a[i]) + _cross_force(v[i], matvec_trailing(I_i, v[i]))
+    tau = [None] * n
+    for i in reversed(range(n)):  # backward: joint forces, body forces to the parents
+        tau[i] = (s_col[i] * f[i]).sum(0)
+        if armature is not None:
+            tau[i] = tau[i] + armature[i] * qdd[i]
+        if parent[i] >= 0:
+            f[parent[i]] = f[parent[i]] + matvec_trailing(_transpose(X[i]), f[i])
+    return jnp.stack(tau)
+
+
+def mass_matrix_tree(joint_transform: Callable, S: Array, q: Array, inertia6: Array, parent=None,
+                     armature: Optional[Array] = None) -> Array:
+    """M ``(n, n, *b)`` of a kinematic tree by the composite-rigid-body algorithm
+    (Featherstone 2008, Table 6.2): entries of bodies on different branches are zero and
+    never computed. Arguments as :func:`articulated_body_forward_dynamics`."""
+    n = q.shape[0]
+    nb = q.ndim - 1
+    parent = _parents(parent, n)
+    S = jnp.asarray(S, q.dtype)
+    s_col = [tail(S[i], nb) for i in range(n)]
+    X = [_motion_transform(*joint_transform(i, q[i])) for i in range(n)]
+    Ic = [tail(inertia6[i].astype(q.dtype), nb) for i in range(n)]
+    for i in reversed(range(n)):  # composite inertias
+        if parent[i] >= 0:
+            XT = _transpose(X[i])
+            Ic[parent[i]] = Ic[parent[i]] + matmul_trailing(XT, matmul_trailing(Ic[i], X[i]))
+    zero = jnp.zeros(q.shape[1:], q.dtype)
+    M = [[zero] * n for _ in range(n)]
+    for i in range(n):
+        F = matvec_trailing(Ic[i], s_col[i])
+        M[i][i] = (s_col[i] * F).sum(0) + (0.0 if armature is None else armature[i])
+        j = i
+        while parent[j] >= 0:
+            F = matvec_trailing(_transpose(X[j]), F)
+            j = parent[j]
+            M[i][j] = M[j][i] = (s_col[j] * F).sum(0)
+    return jnp.stack([jnp.stack(row) for row in M])
 
 
 def forward_dynamics(M: Array, b: Array, Q: Array) -> Array:

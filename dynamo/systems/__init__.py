@@ -12,7 +12,7 @@ from typing import Dict, Tuple
 from dynamo.errors import UnknownSystemError
 from dynamo.systems._system import IdentificationSpec, System
 
-__all__ = ["System", "IdentificationSpec", "load", "names", "module_name"]
+__all__ = ["System", "IdentificationSpec", "load", "names", "module_name", "from_urdf", "from_mjcf", "from_mujoco"]
 
 # name -> module defining `SYSTEM`
 _REGISTRY: Dict[str, str] = {
@@ -52,3 +52,26 @@ def load(name: str) -> System:
     if name not in _CACHE:
         _CACHE[name] = importlib.import_module(_REGISTRY[name]).SYSTEM
     return _CACHE[name]
+
+
+def from_urdf(path_or_xml, **kwargs) -> System:
+    """A :class:`System` from a URDF file or text: see :func:`dynamo.systems.loaders.from_urdf`."""
+    from dynamo.systems.loaders import from_urdf as load_urdf
+
+    return load_urdf(path_or_xml, **kwargs)
+
+
+def from_mjcf(path_or_xml, **kwargs) -> System:
+    """A :class:`System` from an MJCF file or text (MuJoCo compiles it): see
+    :func:`dynamo.systems.loaders.from_mjcf`."""
+    from dynamo.systems.loaders import from_mjcf as load_mjcf
+
+    return load_mjcf(path_or_xml, **kwargs)
+
+
+def from_mujoco(model, **kwargs) -> System:
+    """A :class:`System` from a compiled ``mujoco.MjModel``: see
+    :func:`dynamo.systems.loaders.from_mujoco`."""
+    from dynamo.systems.loaders import from_mujoco as load_model
+
+    return load_model(model, **kwargs)

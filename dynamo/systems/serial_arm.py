@@ -158,6 +158,38 @@ class SerialArm:
     def n_dof(self) -> int:
         return len(self.pos)
 
+    # the structure protocol of the rigid-body forms (shared with RigidTree)
+    #: parent body of each body: a chain
+    parent = property(lambda self: tuple(range(-1, self.n_dof - 1)))
+    joint_types = property(lambda self: ("revolute",) * self.n_dof)
+
+    def motion_subspaces(self) -> np.ndarray:
+        """``(n, 6)`` hinge motion subspaces (see :func:`motion_subspaces`)."""
+        return motion_subspaces(self)
+
+    def joint_transform(self, i: int, qi: Array):
+        """Body ``i``'s frame in its parent's (see :func:`joint_transform`)."""
+        return joint_transform(self, i, qi)
+
+    def frames(self, q: Array):
+        """World frames of the bodies (see :func:`frames`)."""
+        return frames(self, q)
+
+    def inertial_arrays(self, params, dtype):
+        """``mass (n,)``, centre of mass ``(n, 3)``, central inertia ``(n, 3, 3)``, gravity ``(3,)``."""
+        return inertial_arrays(self.n_dof, params, dtype)
+
+    def spatial_inertias(self, params, dtype):
+        """``(n, 6, 6)`` spatial inertias at the body origins, and gravity ``(3,)``."""
+        from dynamo._core.fastdyn import spatial_inertias_com
+
+        mass, com, inertia, gravity = self.inertial_arrays(params, dtype)
+        return spatial_inertias_com(mass, com, inertia), gravity
+
+    def has_passive(self) -> bool:
+        """A serial arm models no armature, damping or friction."""
+        return False
+
     def mujoco_model(self):
         """A compiled ``mujoco.MjModel`` of :attr:`mjcf`."""
         import mujoco
