@@ -144,6 +144,11 @@ class System:
       chain: optional rigid-chain structure the Lagrangian was built from (a
         :class:`~dynamo.systems.serial_arm.SerialArm`, set by its readers): with one, ``auto``
         runs the rigid-body forms (articulated-body q̈, Jacobian M and Newton–Euler bias).
+      kinematics: optional named frames (a
+        :class:`~dynamo.systems._kinematics.FrameKinematics`) for :meth:`forward_kinematics`,
+        :meth:`frame_jacobian`, :meth:`analytic_jacobian`,
+        :meth:`frame_jacobian_time_derivative` and :attr:`frame_names`; made from ``chain``
+        when that is a RigidTree or SerialArm and none is given.
 
     The older positional order ``System(name, q_names, lagrangian, params, ...)`` is still
     accepted (a first argument that is a string is the name).
@@ -169,14 +174,15 @@ class System:
     sample_q: Optional[Callable[..., Array]] = None
     identification: Optional[IdentificationSpec] = None
     chain: Any = None
+    kinematics: Any = None
 
     def __init__(self, *args, **kwargs):
         if args and isinstance(args[0], str):  # the older order: (name, q_names, lagrangian, params, ...)
             order = ("name", "q_names", "lagrangian", "params", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification", "chain")
+                     "positive_params", "description", "sample_q", "identification", "chain", "kinematics")
         else:
             order = ("lagrangian", "q_names", "params", "name", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification", "chain")
+                     "positive_params", "description", "sample_q", "identification", "chain", "kinematics")
         if len(args) > len(order):
             raise TypeError(f"System takes at most {len(order)} positional arguments, got {len(args)}")
         given = dict(zip(order, args))
@@ -191,7 +197,8 @@ class System:
             if f not in given:
                 raise InputError(f"System needs {f}: System(L, q_names=(...), params={{...}})")
         values = dict(name="system", params={}, param_units={}, force=None, input_map=None, positive_params=(),
-                      description="", sample_q=None, identification=None, chain=None)
+                      description="", sample_q=None, identification=None, chain=None,
+                      kinematics=None)
         values.update(given)
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
         for k, v in values.items():
@@ -212,6 +219,13 @@ class System:
         object.__setattr__(self, "params", types.MappingProxyType(dict(self.params)))
         object.__setattr__(self, "param_units", types.MappingProxyType(dict(self.param_units)))
         object.__setattr__(self, "positive_params", tuple(self.positive_params))
+        if self.kinematics is None and self.chain is not None:
+            from dynamo.systems import _kinematics  # it imports the chain modules, which import this one
+
+            object.__setattr__(self, "kinematics", _kinematics.for_chain(self.chain, self.name))
+        if self.kinematics is not None and getattr(self.kinematics, "n_dof", self.n_dof) != self.n_dof:
+            raise InputError(f"system {self.name!r}: its kinematics has {self.kinematics.n_dof} coordinates, "
+                             f"q_names {self.n_dof}")
         self._check_lagrangian()
 
     def _check_lagrangian(self) -> None:
@@ -321,6 +335,40 @@ class System:
     def energy(self, q, qd, params=None) -> Array:
         """Energy q̇·∂L/∂q̇ − L (J), shape ``(...)``."""
         return self._evaluate("energy", params, "engine", (("q", q), ("qd", qd)))
+
+    # -- kinematics of named frames (dynamo.systems._kinematics) ---------------------------
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        """Names of the frames the kinematics methods take (InputError without kinematics)."""
+        from dynamo.systems import _kinematics
+
+        return tuple(_kinematics.require(self).frame_names)
+
+    def _frame_quantity(self, quantity, frame, params, named, reference=None):
+        from dynamo.systems import _kinematics
+
+        return _kinematics.evaluate(self, quantity, frame, params, named, reference)
+
+    def forward_kinematics(self, q, frame, params=None) -> tuple[Array, Array]:
+        """Pose of the named ``frame`` in the world: ``(R (..., 3, 3), p (..., 3))`` (m) with
+        ``x_world = R x_frame + p``, for ``q (n,)`` or ``(..., n)``."""
+        return self._frame_quantity("pose", frame, params, (("q", q),))
+
+    def frame_jacobian(self, q, frame, params=None, *, reference="local_world_aligned") -> Array:
+        """Geometric Jacobian ``(..., 6, n)`` of ``frame``, linear part first, in Pinocchio's
+        ``reference``: ``"local_world_aligned"`` ``(ṗ, ω)`` world axes (default), ``"world"``
+        (the spatial twist ``(ṗ − ω × p, ω)``) or ``"local"`` (frame axes)."""
+        return self._frame_quantity("jacobian", frame, params, (("q", q),), reference)
+
+    def analytic_jacobian(self, q, frame, params=None) -> Array:
+        """``d(p, rpy)/dq`` ``(..., 6, n)`` of ``frame``: position, then roll-pitch-yaw
+        ``R = Rz(y) Ry(p) Rx(r)`` (singular at pitch = ±π/2)."""
+        return self._frame_quantity("analytic_jacobian", frame, params, (("q", q),))
+
+    def frame_jacobian_time_derivative(self, q, qd, frame, params=None, *,
+                                       reference="local_world_aligned") -> Array:
+        """``J̇(q, q̇)`` ``(..., 6, n)`` of :meth:`frame_jacobian` in the same ``reference``."""
+        return self._frame_quantity("jacobian_dot", frame, params, (("q", q), ("qd", qd)), reference)
 
     def _state(self, q, qd=None):
         n = self.n_dof

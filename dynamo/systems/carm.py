@@ -54,7 +54,7 @@ from dynamo._core import inertia as _inertia
 from dynamo._core.rigid_body import rigid_body_energies
 from dynamo._core.validation import is_concrete
 from dynamo.errors import ParameterError
-from dynamo.systems import carm_kinematics
+from dynamo.systems import _kinematics, carm_kinematics
 from dynamo.systems._system import IdentificationSpec, System
 from dynamo.systems.carm_params import (
     JOINT_LIMITS,
@@ -327,4 +327,5 @@ SYSTEM = System(
     description="GOLD C-Arm positioning arm (Friedman 2008), 1 prismatic + 5 revolute joints",
     sample_q=sample_q,
     identification=IDENTIFICATION,
+    kinematics=_kinematics.carm_kinematics(),
 )

@@ -29,6 +29,7 @@ from dynamo._core.kinematics import product_of_exponentials, revolute_twist, rot
 from dynamo._core.rigid_body import rigid_body_energies
 from dynamo._core.validation import is_concrete
 from dynamo.errors import ParameterError
+from dynamo.systems import _kinematics
 from dynamo.systems._system import IdentificationSpec, System
 
 MM = 1e-3  # the paper gives l5 and l6 in mm (eqs 63, 73)
@@ -299,4 +300,5 @@ SYSTEM = System(
     description="PHANToM 1.5 haptic interface (Cavusoglu & Feygin 2001), 3 revolute joints",
     sample_q=workspace_sample,
     identification=IDENTIFICATION,
+    kinematics=_kinematics.phantom_kinematics(),
 )
