@@ -13,7 +13,8 @@ A system knows its frames through a :class:`FrameKinematics` object (``System.ki
   plus, for a tree read from MJCF text, its named sites; for a SerialArm the MJCF's body
   names, ``"world"`` and its named sites. Sites are read through MuJoCo on first use (none
   where MuJoCo cannot compile the stored text, e.g. one that includes files by relative
-  path; none for :func:`~dynamo.systems.loaders.from_mujoco`, which has no text). The geometry is structure: ``params`` do not enter.
+  path; none for :func:`~dynamo.systems.loaders.from_mujoco`, which has no text). The
+  geometry is structure: ``params`` do not enter.
 * :class:`FunctionKinematics`: a table ``name -> pose(q, params) -> (R, p)``, for robots
   whose kinematics is code. :func:`carm_kinematics` and :func:`phantom_kinematics` are the
   registered robots' (their frame names are listed there).
@@ -265,7 +266,7 @@ class TreeKinematics(FrameKinematics):
         zero = jnp.zeros(6, q.dtype)
         cols = [zero] * n
         for i, (Ri, xi) in frames.items():
-            a = matvec_trailing(Ri, c(self.chain.axis[i]))  # the joint axis in world axes (invariant under its own rotation)
+            a = matvec_trailing(Ri, c(self.chain.axis[i]))  # world joint axis (fixed by its own rotation)
             if self.chain.joint_types[i] == "revolute":
                 o = xi + matvec_trailing(Ri, c(self.chain.jpos[i]))  # a point on it
                 cols[i] = jnp.concatenate([jnp.cross(a, p - o), a])
