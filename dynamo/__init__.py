@@ -9,6 +9,9 @@ Coriolis matrix, the gravity vector, forward and inverse dynamics, energy and ro
     G = dynamo.gravity(L, q, params)                 # (n,)
     qdd = dynamo.forward_dynamics(L, q, qd, tau, params)
 
+A robot's file: ``dynamo.systems.from_urdf("robot.urdf")`` (or ``from_mjcf``); back to MJCF
+with ``dynamo.export_mjcf(system, "robot.xml", params=None)``.
+
 A user's robot: ``dynamo.System(L, q_names=("x", "theta"), params={...})``; its methods
 (``mass_matrix``, ``bias``, ``gravity``, ``coriolis_matrix``, ``forward_dynamics``,
 ``inverse_dynamics``, ``energy``) take one state ``(n,)`` or a batch ``(..., n)`` and run
@@ -37,6 +40,7 @@ from dynamo._core.constraints import constrained_forward_dynamics
 from dynamo._core.engine import generalized_force, power
 from dynamo._core.rigid_body import parallel_axis, rigid_body_energies
 from dynamo._ik import IKResult, make_ik_solver, solve_ik
+from dynamo._mjcf import export_mjcf
 from dynamo._simulate import SIMULATE_FORMS, Trajectory, energy_drift, explicit_rk_step, rk4_step, simulate
 from dynamo.systems import System
 
@@ -52,6 +56,7 @@ __all__ = [
     "energy_drift",
     "errors",
     "explicit_rk_step",
+    "export_mjcf",
     "fast",
     "forms",
     "forward_dynamics",

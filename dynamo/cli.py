@@ -1,8 +1,10 @@
 """The ``dynamo`` command line.
 
     dynamo verify [SYSTEM ...] [--out DIR] [--states N]
+    dynamo verify --urdf ROBOT.urdf | --mjcf ROBOT.xml [--states N] [--out DIR]
     dynamo run CONFIG.toml [--out DIR] [--force]
     dynamo systems
+    dynamo export-mjcf SYSTEM | --urdf ROBOT.urdf | --mjcf ROBOT.xml -o OUT.xml [--check]
     dynamo bench [--quick] [--systems S,..] [--batches B,..] [--dtypes float32,float64] [--out DIR]
 """
 
@@ -18,9 +20,11 @@ from dynamo.errors import DynamoError
 EPILOG = """examples:
   dynamo verify                  check every system against its published closed forms
   dynamo verify phantom --out reports/verify
+  dynamo verify --urdf robot.urdf   check your robot's file: dynamo vs MuJoCo and Pinocchio reading it
   dynamo run configs/phantom_rollout.toml --out runs/phantom
   dynamo systems                 list the registered systems
   dynamo export-mjcf carm -o carm.xml
+  dynamo export-mjcf --urdf robot.urdf -o robot.xml --check
   dynamo bench --quick           a < 2 min benchmark (JSON records, markdown table, plot)
 """
 
@@ -34,12 +38,20 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    v = sub.add_parser("verify", help="check derived dynamics against the published closed forms",
+    v = sub.add_parser("verify", help="check derived dynamics against the published closed forms, "
+                                      "or a robot file against MuJoCo and Pinocchio",
                        description="Run each system's checks against its paper's printed equations "
                                    "(float64), print a table, write report.json and plots. "
-                                   "Exits 1 if any check fails.")
+                                   "With --urdf or --mjcf: load the file with dynamo and compare M, the bias, "
+                                   "G, forward and inverse dynamics with MuJoCo and (if installed) Pinocchio "
+                                   "reading the same file, joints matched by name. "
+                                   "Exits 1 if any check fails (for a file: an error above 1e-9).")
     v.add_argument("systems", nargs="*", metavar="SYSTEM", help="systems to check (default: all)")
-    v.add_argument("--out", default="reports/verify", help="report folder (default: reports/verify)")
+    files = v.add_mutually_exclusive_group()
+    files.add_argument("--urdf", default=None, metavar="PATH", help="check this URDF file instead")
+    files.add_argument("--mjcf", default=None, metavar="PATH", help="check this MJCF file instead")
+    v.add_argument("--out", default=None, help="report folder (default: reports/verify; for a file, none "
+                                               "unless given)")
     v.add_argument("--states", type=int, default=1000, help="random states per check (default: 1000)")
     v.add_argument("--seed", type=int, default=0, help="PRNG seed of the random states")
 
@@ -55,10 +67,19 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("systems", help="list the registered systems")
 
     x = sub.add_parser("export-mjcf", help="write a rigid system as a MuJoCo MJCF file", description=(
-        "Write SYSTEM (a rigid serial system, e.g. carm) with its published parameters as MJCF "
-        "(contact off, no armature or damping), to open in MuJoCo's viewer or simulate there."))
-    x.add_argument("system", metavar="SYSTEM")
+        "Write SYSTEM (a registered rigid system: carm, phantom) or the robot of a URDF/MJCF file as "
+        "MJCF with its parameters (contact off, armature, damping and friction loss on the joints, one "
+        "motor per joint, gear 1, ctrlrange from the effort limit where known), to open in MuJoCo's "
+        "viewer as a controllable robot or simulate there. --check reads the file back with MuJoCo and "
+        "compares M and the bias with dynamo's."))
+    x.add_argument("system", metavar="SYSTEM", nargs="?", default=None)
+    xfiles = x.add_mutually_exclusive_group()
+    xfiles.add_argument("--urdf", default=None, metavar="PATH", help="export the robot of this URDF file")
+    xfiles.add_argument("--mjcf", default=None, metavar="PATH", help="export the robot of this MJCF file")
     x.add_argument("-o", "--out", required=True, metavar="FILE", help="MJCF file to write")
+    x.add_argument("--check", action="store_true", help="read the file back with MuJoCo and compare M and the "
+                                                        "bias with dynamo's at random states (exit 1 above 1e-10)")
+    x.add_argument("--states", type=int, default=100, help="random states of --check (default: 100)")
 
     b = sub.add_parser("bench", help="benchmark dynamics and rollouts against MJX, MuJoCo, Pinocchio",
                        description="Measure M, bias, C, forward dynamics, RK4 rollouts, gradients and "
@@ -94,12 +115,32 @@ def _bench(args) -> int:
     return _bench.main(args)
 
 
+def _verify_file(args) -> int:
+    from dynamo import _verify_file
+
+    if args.systems:
+        raise DynamoError(f"give either systems ({' '.join(args.systems)}) or a file (--urdf/--mjcf), not both")
+    kind, path = ("urdf", args.urdf) if args.urdf else ("mjcf", args.mjcf)
+    report = _verify_file.check_file(path, kind, n_states=args.states, seed=args.seed)
+    print(_verify_file.format_report(report))
+    if args.out:
+        from dynamo import verification
+        from dynamo.experiments._results import require
+
+        require("matplotlib", "plot", "the report's plots")
+        print(f"report: {verification.write_report(_verify_file.check_rows(report), args.out)[0]}")
+    return 0 if report.passed else 1
+
+
 def _verify(args) -> int:
     from dynamo import verification
     from dynamo.experiments._results import require
 
     if args.states < 1:
         raise DynamoError(f"--states must be a positive integer, got {args.states}")
+    if args.urdf or args.mjcf:
+        return _verify_file(args)
+    args.out = args.out or "reports/verify"
     require("matplotlib", "plot", "the report's plots")
     if not args.systems or "carm" in args.systems:
         require("mujoco", "mujoco", "the carm checks (against MuJoCo)", alternative="verify other systems")
@@ -124,6 +165,12 @@ def _systems(args) -> int:
     for name in systems.names():
         s = systems.load(name)
         print(f"{name:12s} n_dof={s.n_dof}  q={', '.join(s.q_names)}  {s.description}")
+    print()
+    print("your robot, from its file (any kinematic tree of revolute, continuous and prismatic joints):")
+    print('  dynamo.systems.from_urdf("robot.urdf")    a URDF (meshes are not read)')
+    print('  dynamo.systems.from_mjcf("robot.xml")     an MJCF (compiled by MuJoCo)')
+    print("  dynamo verify --urdf robot.urdf           check it against MuJoCo and Pinocchio (or --mjcf robot.xml)")
+    print("  dynamo export-mjcf --urdf robot.urdf -o robot.xml   write it as MJCF for MuJoCo's viewer")
     return 0
 
 
@@ -132,9 +179,28 @@ def _export_mjcf(args) -> int:
     from dynamo.experiments._results import require
 
     require("mujoco", "mujoco", "MJCF exports")
-    _mjcf.export_mjcf(args.system, args.out)
+    given = [x for x in (args.system, args.urdf and "--urdf", args.mjcf and "--mjcf") if x]
+    if len(given) != 1:
+        raise DynamoError("give one of SYSTEM, --urdf PATH or --mjcf PATH" if not given else
+                          f"give one of SYSTEM, --urdf PATH or --mjcf PATH, not {' and '.join(given)}")
+    if args.states < 1:
+        raise DynamoError(f"--states must be a positive integer, got {args.states}")
+    if args.system:
+        system = args.system
+    else:
+        from dynamo import _verify_file
+
+        system = _verify_file.load(args.urdf or args.mjcf, "urdf" if args.urdf else "mjcf")
+    _mjcf.export_mjcf(system, args.out)
     print(f"mjcf: {args.out}")
-    return 0
+    if not args.check:
+        return 0
+    errors = _mjcf.check_export(system, args.out, n_states=args.states)
+    for key, err in errors.items():
+        print(f"  read back by MuJoCo: {key:4s} max relative error {err:.2e}")
+    ok = all(e <= _mjcf.EXPORT_TOLERANCE for e in errors.values())
+    print(("PASS" if ok else "FAIL") + f": tolerance {_mjcf.EXPORT_TOLERANCE:.0e}")
+    return 0 if ok else 1
 
 
 def main(argv: Optional[List[str]] = None) -> int:
