@@ -31,7 +31,7 @@ import numpy as np
 
 from dynamo._core import engine
 from dynamo._core.validation import is_concrete, is_concrete_tree, user_stacklevel
-from dynamo._forms import Form, FormData, resolve, system_of
+from dynamo._forms import Form, FormData, elementwise_forces, resolve, system_of
 from dynamo.errors import InputError
 
 Array = jax.Array
@@ -132,9 +132,7 @@ def batched(fn, form: Form, model, layout: str, ndim: int, uses_forces: bool = T
     ``qd @ D`` would silently mix states)."""
     if ndim == 1:
         return fn
-    s = system_of(model)
-    native = form.native_batch_last and (not uses_forces or not form.applies_forces
-                                         or (s.force is None and s.input_map is None))
+    native = form.native_batch_last and (not uses_forces or not form.applies_forces or elementwise_forces(model))
     if layout == "batch_first":
         def flat(*xs):  # any leading batch shape: flattened to one axis, restored after
             lead = xs[0].shape[:-1]

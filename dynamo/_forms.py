@@ -45,7 +45,7 @@ from dynamo.systems.serial_arm import SerialArm
 Array = jax.Array
 
 __all__ = ["Form", "FormData", "Engine", "Linearized", "Jacobian", "ArticulatedBody", "Trigonometric",
-           "FORM_NAMES", "get", "auto", "chain_of", "system_of", "trig_plan", "PLAN_CACHE_ENV", "default_plan_cache",
+           "FORM_NAMES", "get", "auto", "chain_of", "system_of", "elementwise_forces", "trig_plan", "PLAN_CACHE_ENV", "default_plan_cache",
            "AUTO_TRIG_MAX_SAMPLES", "AUTO_TRIG_TRACED_MAX_TERMS", "AUTO_TRIG_TRACED_MAX_SAMPLES",
            "AUTO_TRIG_COMPACT_ABOVE_TERMS"]
 
@@ -160,25 +160,35 @@ def _need_chain(form: Form, model) -> None:
                          f"{system_of(model).name!r} is a Lagrangian only: use 'linearized'")
 
 
-def _passive(tree, data: FormData, q: Array, qd: Array):
-    """``(armature (n,) or None, passive force (n, *b) or None)`` of a rigid tree: the
-    tree's own joint terms, elementwise (so batch-last stacks need no vmap)."""
-    if not tree.has_passive():
-        return None, None
-    armature, _, _ = tree.joint_parameters(data.params, q.dtype)
-    return armature, tree.passive_force(q, qd, data.params)
+def elementwise_forces(model) -> bool:
+    """Whether the system's passive force and input map act state by state on a batch-last
+    stack ``(n, *b)`` (none, or a rigid tree's own joint terms), so a form that broadcasts
+    over trailing axes needs no vmap."""
+    s = system_of(model)
+    tree = chain_of(model)
+    own = isinstance(tree, RigidTree) and s.force == tree.passive_force
+    return s.input_map is None and (s.force is None or own)
+
+
+def _armature(tree, data: FormData, q: Array):
+    """The tree's armature ``(n,)`` (a serial arm has none): the ``½ a q̇²`` terms of its
+    Lagrangian, so applied whatever the System's force."""
+    return tree.joint_parameters(data.params, q.dtype)[0] if isinstance(tree, RigidTree) else None
+
+
+def _forces(model, data: FormData, q: Array, qd: Array, u: Array) -> Array:
+    s = system_of(model)
+    return engine.generalized_force(q, qd, u, data.params, s.force, s.input_map)
 
 
 @dataclasses.dataclass(frozen=True)
 class Jacobian(Form):
     """Rigid-body trees only: M in Jacobian form and the bias in Newton–Euler form from
     forward JVPs of the body frames (no reverse mode)
-    (:func:`dynamo._core.fastdyn.rigid_body_dynamics`); takes τ and applies the tree's own
-    armature, damping and friction loss (not a System ``force``)."""
+    (:func:`dynamo._core.fastdyn.rigid_body_dynamics`), plus the joints' armature."""
 
     name: ClassVar[str] = "jacobian"
     native_batch_last: ClassVar[bool] = True
-    applies_forces: ClassVar[bool] = False
 
     def check(self, model):
         _need_chain(self, model)
@@ -187,21 +197,10 @@ class Jacobian(Form):
         tree = chain_of(model)
         mass, com, inertia, gravity = tree.inertial_arrays(data.params, q.dtype)
         M, b = fastdyn.rigid_body_dynamics(tree.frames, q, qd, mass, com, inertia, gravity)
-        armature, _ = _passive(tree, data, q, qd)
+        armature = _armature(tree, data, q)
         if armature is not None:
             M = M + fastdyn.tail(jnp.diag(armature), q.ndim - 1)
         return M, b
-
-    def forward_dynamics(self, model, data, q, qd, u):
-        M, b = self.mass_matrix_and_bias(model, data, q, qd)
-        _, passive = _passive(chain_of(model), data, q, qd)
-        return fastdyn.solve(M, u - b if passive is None else u + passive - b)
-
-    def inverse_dynamics(self, model, data, q, qd, qdd):
-        M, b = self.mass_matrix_and_bias(model, data, q, qd)
-        tau = jnp.einsum("ij...,j...->i...", M, qdd) + b
-        _, passive = _passive(chain_of(model), data, q, qd)
-        return tau if passive is None else tau - passive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,12 +208,10 @@ class ArticulatedBody(Form):
     """Rigid-body trees only, the recursive algorithms over the tree, unrolled over the
     bodies, no derivatives (:mod:`dynamo._core.fastdyn`): q̈ by the articulated-body
     algorithm (O(n), no factorization), τ and the bias by recursive Newton–Euler, M by the
-    composite-rigid-body algorithm. Takes τ and applies the tree's own armature, damping
-    and friction loss (not a System ``force``)."""
+    composite-rigid-body algorithm; the joints' armature included."""
 
     name: ClassVar[str] = "aba"
     native_batch_last: ClassVar[bool] = True
-    applies_forces: ClassVar[bool] = False
 
     def check(self, model):
         _need_chain(self, model)
@@ -223,25 +220,23 @@ class ArticulatedBody(Form):
     def _structure(model, data, q):
         tree = chain_of(model)
         inertia6, gravity = tree.spatial_inertias(data.params, q.dtype)
-        return tree, (tree.joint_transform, tree.motion_subspaces()), inertia6, gravity
+        return tree, tree.joint_transform, tree.motion_subspaces(), inertia6, gravity, _armature(tree, data, q)
 
     def mass_matrix_and_bias(self, model, data, q, qd):
-        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
-        armature, _ = _passive(tree, data, q, qd)
+        tree, jt, S, inertia6, gravity, armature = self._structure(model, data, q)
         M = fastdyn.mass_matrix_tree(jt, S, q, inertia6, tree.parent, armature)
         b = fastdyn.inverse_dynamics_tree(jt, S, q, qd, jnp.zeros_like(q), inertia6, gravity, tree.parent)
         return M, b
 
     def inverse_dynamics(self, model, data, q, qd, qdd):
-        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
-        armature, passive = _passive(tree, data, q, qd)
+        tree, jt, S, inertia6, gravity, armature = self._structure(model, data, q)
         tau = fastdyn.inverse_dynamics_tree(jt, S, q, qd, qdd, inertia6, gravity, tree.parent, armature)
-        return tau if passive is None else tau - passive
+        s = system_of(model)
+        return tau if s.force is None else tau - s.force(q, qd, data.params)
 
     def forward_dynamics(self, model, data, q, qd, u):
-        tree, (jt, S), inertia6, gravity = self._structure(model, data, q)
-        armature, passive = _passive(tree, data, q, qd)
-        tau = u if passive is None else u + passive
+        tree, jt, S, inertia6, gravity, armature = self._structure(model, data, q)
+        tau = _forces(model, data, q, qd, u)
         return fastdyn.articulated_body_forward_dynamics(jt, S, q, qd, tau, inertia6, gravity, tree.parent, armature)
 
 

@@ -32,10 +32,29 @@ from dynamo._core.constraints import constraint_bias, constraint_jacobian
 #: ``DYNAMO_TEST_SYSTEMS=carm,phantom`` restricts the property tests to those systems (e.g. to
 #: split the thorough profile over processes: each process compiles only its systems' programs)
 _ONLY = [n for n in os.environ.get("DYNAMO_TEST_SYSTEMS", "").split(",") if n]
-if set(_ONLY) - set(systems.names()):
-    raise ValueError(f"DYNAMO_TEST_SYSTEMS: unknown systems {sorted(set(_ONLY) - set(systems.names()))}; "
-                     f"expected some of {', '.join(systems.names())}")
-NAMES = tuple(n for n in systems.names() if not _ONLY or n in _ONLY)
+
+
+def _panda():
+    from _trees import robot_path
+
+    return systems.from_urdf(robot_path("panda"))
+
+
+def _random_tree():
+    from _trees import random_tree_mjcf
+
+    return systems.from_mjcf(random_tree_mjcf(6, 11, frictionloss=True))
+
+
+#: robots read from files (issue 26: the invariants hold for every loaded robot): a
+#: third-party URDF (the Panda with its fingers: a branch, prismatic joints, damping) and a
+#: random MJCF tree (hinge and slide joints, armature, damping, friction loss)
+LOADED = {"panda_urdf": _panda, "tree_mjcf": _random_tree}
+_ALL = tuple(systems.names()) + tuple(LOADED)
+if set(_ONLY) - set(_ALL):
+    raise ValueError(f"DYNAMO_TEST_SYSTEMS: unknown systems {sorted(set(_ONLY) - set(_ALL))}; "
+                     f"expected some of {', '.join(_ALL)}")
+NAMES = tuple(n for n in _ALL if not _ONLY or n in _ONLY)
 BATCH = 4  # states per example: one compiled batch shape per system
 #: ``--hypothesis-profile=thorough`` (tests/conftest.py) also runs the order-2 gradient checks
 THOROUGH = settings.default.max_examples >= 100
@@ -111,7 +130,7 @@ def _viscous(c):
 
 def _variants(name):
     """(system, damped copy, passive copy); the copies are built once (jit-static by identity)."""
-    s = systems.load(name)
+    s = LOADED[name]() if name in LOADED else systems.load(name)
     assert s.sample_q is not None, f"system {name!r} needs a sample_q for the property tests"
     damped = s if s.force is not None else dataclasses.replace(s, force=_viscous(spec(name).damping))
     return s, damped, dataclasses.replace(s, force=None)

@@ -230,7 +230,7 @@ def test_system_methods_give_one_line_errors(cart):
         cart.gravity(np.zeros(2), params={"mc": 1.0})
     with pytest.raises(errors.InputError, match="form must be one of"):
         cart.mass_matrix(np.zeros(2), form="hessian")
-    with pytest.raises(errors.InputError, match="needs a rigid-body chain"):
+    with pytest.raises(errors.InputError, match="needs a rigid-body tree"):
         cart.forward_dynamics(np.zeros(2), np.zeros(2), np.zeros(2), form="aba")
     with pytest.raises(errors.InputError, match="simulate needs a dynamo.System"):
         dynamo.simulate(_cart_pole, np.zeros(2), np.zeros(2), dt=1e-3, steps=2)

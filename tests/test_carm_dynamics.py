@@ -218,9 +218,9 @@ def test_link1_as_printed_is_not_physical_and_the_export_fix_changes_no_dynamics
 
 
 def test_export_cli_errors(tmp_path, capsys):
-    assert main(["export-mjcf", "phantom", "-o", str(tmp_path / "p.xml")]) == 2
+    assert main(["export-mjcf", "flexpar", "-o", str(tmp_path / "p.xml")]) == 2
     err = capsys.readouterr().err
-    assert "system 'phantom' has no rigid-body description" in err and "exportable systems: carm" in err
+    assert "system 'flexpar' cannot be exported to MJCF" in err and "exportable systems: carm, phantom" in err
     assert not os.path.exists(tmp_path / "p.xml")
     assert main(["export-mjcf", "nosuch", "-o", str(tmp_path / "p.xml")]) == 2
     assert "unknown system 'nosuch'" in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """dynamo.fast: every fast path against the straightforward engine path, float64, CPU.
 
 Fast forms: "jacobian" (M in Jacobian form, Newton–Euler bias from forward JVPs; serial
-arms) and "aba" (articulated-body algorithm, q̈ only; serial arms), in both layouts
+arms) and "aba" (articulated-body algorithm for q̈, Newton–Euler and CRBA for τ, bias and M; rigid trees), in both layouts
 (vmapped batch-first and batch-last broadcast), "linearized" (any
 Lagrangian; PHANToM and C-Arm), the unrolled Cholesky, and unrolled RK4 stages. The
 reference is form="engine" (jax Hessian-style M, JVP bias, LAPACK Cholesky, scanned RK4 —
@@ -78,6 +78,9 @@ def test_articulated_body_form(arm_case):
     qdd2 = fast.forward_dynamics(arm, q.T, qd.T, u.T, form="aba", layout="batch_last")
     assert qdd2.shape == (arm.n_dof, B) and _rel(qdd2.T, qdd) <= REL
     assert _rel(fast.forward_dynamics(arm, q[0], qd[0], u[0], form="aba"), qdd[0]) <= REL
+    # M by the composite-rigid-body algorithm, the bias by Newton–Euler
+    M3, b3 = fast.dynamics(arm, q.T, qd.T, form="aba", layout="batch_last")
+    assert _rel(jnp.moveaxis(M3, -1, 0), M) <= REL and _rel(b3.T, b) <= REL
 
 
 @pytest.mark.parametrize("name", ["phantom", "carm"])
@@ -232,12 +235,10 @@ def test_explicit_rk_step_unrolled_is_the_scan():
 
 def test_bad_input_is_one_line(arm6):
     s = systems.load("phantom")
-    with pytest.raises(errors.InputError, match="form 'jacobian' needs a rigid-body chain"):
+    with pytest.raises(errors.InputError, match="form 'jacobian' needs a rigid-body tree"):
         fast.dynamics(s, jnp.zeros(3), jnp.zeros(3), form="jacobian")
-    with pytest.raises(errors.InputError, match="form 'aba' needs a rigid-body chain"):
+    with pytest.raises(errors.InputError, match="form 'aba' needs a rigid-body tree"):
         fast.forward_dynamics(s, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), form="aba")
-    with pytest.raises(errors.InputError, match="form 'aba' gives q̈ only"):
-        fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), form="aba")
     with pytest.raises(errors.InputError, match="form must be one of"):
         fast.dynamics(arm6, jnp.zeros(6), jnp.zeros(6), form="hessian")
     with pytest.raises(errors.InputError, match="layout must be one of"):

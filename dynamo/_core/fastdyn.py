@@ -37,8 +37,8 @@ from dynamo._core import engine
 
 Array = jax.Array
 
-__all__ = ["articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX", "inverse_dynamics_tree",
-           "lagrangian_dynamics", "mass_matrix_tree", "matmul_trailing", "matvec_trailing", "rigid_body_dynamics",
+__all__ = ["angular_velocities", "articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX",
+           "inverse_dynamics_tree", "lagrangian_dynamics", "mass_matrix_tree", "matmul_trailing", "matvec_trailing", "rigid_body_dynamics",
            "rigid_body_mass_matrix", "solve", "spatial_inertias", "spatial_inertias_com", "tail"]
 
 #: Largest n for which :func:`solve` unrolls the Cholesky factorization.
@@ -110,7 +110,7 @@ def lagrangian_dynamics(L: Callable, q: Array, qd: Array, params: Any):
     return M, j_qd - dL_dq
 
 
-def _omega(R: Array, Rd: Array) -> Array:
+def angular_velocities(R: Array, Rd: Array) -> Array:
     """Body angular velocity ``(Rᵀ Ṙ)^∨`` of ``R, Rd (k, 3, 3, *b)`` → ``(k, 3, *b)``."""
     w = lambda a, c: (R[:, :, a] * Rd[:, :, c]).sum(1)  # noqa: E731  (Rᵀ Ṙ)_{ac}
     return jnp.stack([w(2, 1), w(0, 2), w(1, 0)], axis=1)
@@ -174,7 +174,7 @@ def _jacobians(f, q: Array):
     basis = jnp.broadcast_to(tail(jnp.eye(n, dtype=q.dtype), q.ndim - 1), (n,) + q.shape)
     (c, R) = f(q)
     Jc, JR = jax.vmap(lambda t: jax.jvp(f, (q,), (t,))[1])(basis)
-    Jw = jax.vmap(lambda dR: _omega(R, dR))(JR)
+    Jw = jax.vmap(lambda dR: angular_velocities(R, dR))(JR)
     return c, R, Jc, Jw
 
 
@@ -213,7 +213,7 @@ def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com:
     M = _mass_from_jacobians(Jc, Jw, mass, inertia, nb)
     inner = lambda q_: jax.jvp(f, (q_,), (qd,))  # noqa: E731
     _, ((cd, Rd), (cdd0, Rdd0)) = jax.jvp(inner, (q,), (qd,))
-    omega = _omega(R, Rd)  # (k, 3, *b)
+    omega = angular_velocities(R, Rd)  # (k, 3, *b)
     alpha0 = _skew_vee(R, Rdd0)
     I = tail(inertia, nb)  # noqa: E741
     Iw = (I * omega[:, None]).sum(2)
@@ -401,7 +401,8 @@ def mass_matrix_tree(joint_transform: Callable, S: Array, q: Array, inertia6: Ar
             F = matvec_trailing(_transpose(X[j]), F)
             j = parent[j]
             M[i][j] = M[j][i] = (s_col[j] * F).sum(0)
-    return jnp.stack([jnp.stack(row) for row in M])
+    batch = q.shape[1:]  # (a leaf's entries are constant along the batch: broadcast them)
+    return jnp.stack([jnp.stack([jnp.broadcast_to(x, batch) for x in row]) for row in M])
 
 
 def forward_dynamics(M: Array, b: Array, Q: Array) -> Array:

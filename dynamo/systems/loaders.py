@@ -35,7 +35,7 @@ import numpy as np
 
 from dynamo.errors import InputError
 from dynamo.systems._system import System
-from dynamo.systems.rigid_tree import FRICTION_VELOCITY, INERTIAL_KEYS, RigidTree, _TENSOR, build_system
+from dynamo.systems.rigid_tree import FRICTION_VELOCITY, INERTIAL_KEYS, RigidTree, TENSOR_INDEX, build_system
 
 __all__ = ["from_urdf", "from_mjcf", "from_mujoco", "GRAVITY"]
 
@@ -80,6 +80,12 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
     return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
                      [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
                      [-sp, cp * sr, cp * cr]])
+
+
+def _axis_angle(axis, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
 def _quat(q) -> np.ndarray:
@@ -280,7 +286,7 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
         ln = b["link"]
         params[f"{ln}/m"] = float(m_b[i])
         params.update({f"{ln}/m{a}": float(h_b[i][k]) for k, a in enumerate("xyz")})
-        params.update({f"{ln}/{key}": float(I_b[i][r, s]) for key, (r, s) in zip(INERTIAL_KEYS[4:], _TENSOR)})
+        params.update({f"{ln}/{key}": float(I_b[i][r, s]) for key, (r, s) in zip(INERTIAL_KEYS[4:], TENSOR_INDEX)})
     for b in bodies:
         j = b["joint"]
         params.update({f"{j.name}/armature": float(j.armature), f"{j.name}/damping": float(j.damping),
@@ -512,6 +518,17 @@ def _from_model(m, name, where, gravity, friction_velocity, source) -> System:
         if not chain:
             chain = [_Joint(f"{bn}_weld", "fixed", np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3))]
         chain[0].R, chain[0].p = R0, p0
+        for j, jt in zip(range(adr, adr + num), chain):
+            # MuJoCo turns a joint by qpos − qpos0 (its ``ref``): fold −ref into the body's
+            # offset, so that q is MuJoCo's qpos (and its joint range) itself
+            ref = float(m.qpos0[m.jnt_qposadr[j]])
+            if ref != 0.0:
+                if jt.type == "revolute":
+                    turn = _axis_angle(jt.axis, -ref)
+                    jt.p = jt.p + jt.R @ (jt.jpos - turn @ jt.jpos)
+                    jt.R = jt.R @ turn
+                else:
+                    jt.p = jt.p - jt.R @ jt.axis * ref
         for k, jt in enumerate(chain):
             ln = bn if k == len(chain) - 1 else f"{bn}_{jt.name}"
             link = _Link(ln, parent=parent, joint=jt)

@@ -46,13 +46,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import inertia as _inertia
-from dynamo._core.fastdyn import _omega, matmul_trailing, matvec_trailing, spatial_inertias, tail
-from dynamo.errors import InputError
+from dynamo._core.fastdyn import angular_velocities, matmul_trailing, matvec_trailing, spatial_inertias, tail
 from dynamo.systems._system import IdentificationSpec, System
 
 Array = jax.Array
 
-__all__ = ["RigidTree", "INERTIAL_KEYS", "JOINT_KEYS", "build_system", "FRICTION_VELOCITY"]
+__all__ = ["RigidTree", "INERTIAL_KEYS", "JOINT_KEYS", "TENSOR_INDEX", "build_system", "FRICTION_VELOCITY"]
 
 #: the 10 standard inertial parameters of a body, as suffixes of ``"<body>/<key>"``
 INERTIAL_KEYS = ("m", "mx", "my", "mz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")
@@ -60,7 +59,8 @@ INERTIAL_KEYS = ("m", "mx", "my", "mz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"
 JOINT_KEYS = ("armature", "damping", "friction")
 #: default smoothing velocity of the friction loss, rad/s or m/s
 FRICTION_VELOCITY = 1e-2
-_TENSOR = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+#: the (row, column) of each inertia key ``Ixx, Iyy, Izz, Ixy, Ixz, Iyz`` in the tensor
+TENSOR_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
 def _skew_np(a) -> np.ndarray:
@@ -195,7 +195,7 @@ class RigidTree:
         mass, h, inertia_o, gravity = self.inertial_parameters(params, q.dtype)
         armature, _, _ = self.joint_parameters(params, q.dtype)
         (R, x), (Rd, xd) = jax.jvp(self.frames, (q,), (qd,))
-        omega = _omega(R, Rd)  # (n, 3) body angular velocities
+        omega = angular_velocities(R, Rd)  # (n, 3) body angular velocities
         Rd_h = jnp.einsum("kij,kj->ki", Rd, h)
         kinetic = (0.5 * jnp.sum(mass * jnp.sum(xd * xd, axis=1)) + jnp.sum(xd * Rd_h)
                    + 0.5 * jnp.einsum("ki,kij,kj->", omega, inertia_o, omega) + 0.5 * jnp.sum(armature * qd * qd))
@@ -214,7 +214,7 @@ def _identification(tree: RigidTree) -> IdentificationSpec:
 
     def body_pi(P):
         m, h, I = _inertia.from_pseudo_inertia(P)  # noqa: E741
-        return jnp.concatenate([jnp.stack([m]), h, jnp.stack([I[r, s] for r, s in _TENSOR])])
+        return jnp.concatenate([jnp.stack([m]), h, jnp.stack([I[r, s] for r, s in TENSOR_INDEX])])
 
     def physical(theta, params):
         bodies = [body_pi(_inertia.log_cholesky_to_pseudo_inertia(theta[10 * k:10 * k + 10])) for k in range(nb)]
@@ -225,7 +225,7 @@ def _identification(tree: RigidTree) -> IdentificationSpec:
         for b in tree.body_names:
             v = [float(params[f"{b}/{k}"]) for k in INERTIAL_KEYS]
             I = np.zeros((3, 3))  # noqa: E741
-            for (r, s), val in zip(_TENSOR, v[4:]):
+            for (r, s), val in zip(TENSOR_INDEX, v[4:]):
                 I[r, s] = I[s, r] = val
             P = np.asarray(_inertia.pseudo_inertia(jnp.asarray(v[0]), jnp.asarray(v[1:4]), jnp.asarray(I)))
             w, V = np.linalg.eigh(P)
