@@ -298,3 +298,20 @@ def test_bad_files_and_joints_are_one_line(tmp_path):
     with pytest.raises(errors.InputError, match="mimic must be"):
         systems.from_urdf(robot_path("panda"), mimic="yes")
     assert not os.listdir(tmp_path)  # nothing half-written
+
+
+def test_mjcf_joint_ref_and_degrees():
+    """MuJoCo turns a joint by qpos − ref (ref in the compiler's unit, degrees by default):
+    dynamo's q is MuJoCo's qpos itself."""
+    xml = """<mujoco><worldbody><body name="a" pos="0 0 1">
+      <joint name="j1" type="hinge" axis="0 1 0" pos="0.1 0 0" ref="40"/>
+      <inertial pos="0.3 0 0" mass="1" diaginertia="0.1 0.2 0.3"/>
+      <body name="b" pos="0.5 0 0"><joint name="j2" type="slide" axis="1 0 0.5" ref="0.2"/>
+        <inertial pos="0.1 0.1 0" mass="2" diaginertia="0.1 0.2 0.25"/></body></body></worldbody></mujoco>"""
+    s = systems.from_mjcf(xml)
+    m = mujoco.MjModel.from_xml_string(xml)
+    assert np.allclose(m.qpos0, (np.deg2rad(40), 0.2))
+    q = np.array([[0.3, -0.1], [1.0, 0.4]])
+    qd = np.array([[0.5, 0.2], [-0.3, 0.1]])
+    ref = _mujoco_reference(m, s.q_names, q, qd, np.zeros_like(q))
+    assert _rel(s.mass_matrix(q, form="aba"), ref["M"]) <= TOL and _rel(s.bias(q, qd, form="aba"), ref["bias"]) <= TOL

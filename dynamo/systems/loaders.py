@@ -197,22 +197,21 @@ def _parse_urdf(text: str, where: str):
 # the tree: fuse fixed joints, number the moving bodies, check the physics
 # ---------------------------------------------------------------------------------------
 
-def _check_inertial(link: _Link, where: str, check_inertia: bool) -> None:
-    if link.mass < 0:
-        raise InputError(f"{where}: link {link.name!r} has negative mass {link.mass:g} kg")
-    I = link.inertia  # noqa: E741
-    if not check_inertia:
-        return
-    if not np.allclose(I, I.T, atol=1e-12 * max(1.0, np.abs(I).max())):
-        raise InputError(f"{where}: link {link.name!r} has a non-symmetric inertia tensor")
+def _check_body(link_name: str, fused, mass: float, com: np.ndarray, inertia_c: np.ndarray, where: str) -> None:
+    """A moving body (its link and the links fused into it), as the dynamics sees it: the
+    central inertia positive semi-definite, its principal moments satisfying the triangle
+    inequalities, no inertia without mass (tolerance: 1e-9 of the largest moment, at least
+    1e-12 kg m², for rounding in the file)."""
+    I = 0.5 * (inertia_c + inertia_c.T)  # noqa: E741
     w = np.linalg.eigvalsh(I)
-    tol = _INERTIA_TOL * max(w.max(initial=0.0), 1e-12)
-    if w.min() < -tol or (w.sum() > 0 and 2 * w.max() > w.sum() + tol):
-        raise InputError(f"{where}: link {link.name!r} has a non-physical inertia (principal moments "
-                         f"{', '.join(f'{x:.4g}' for x in w)} kg m²: they must be >= 0 and satisfy the triangle "
-                         "inequalities I1 <= I2 + I3; check_inertia=False loads it as written)")
-    if link.mass == 0 and w.max() > 0:
-        raise InputError(f"{where}: link {link.name!r} has no mass but a non-zero inertia")
+    tol = max(_INERTIA_TOL * w.max(initial=0.0), 1e-12)
+    what = f"link {link_name!r}" + (f" (with {', '.join(repr(x) for x in fused[:4])} fused into it)" if fused else "")
+    if w.min() < -tol or 2 * w.max() > w.sum() + tol:
+        raise InputError(f"{where}: {what} has a non-physical inertia (principal moments "
+                         f"{', '.join(f'{x:.4g}' for x in w)} kg m² about its centre of mass: they must be >= 0 and "
+                         "satisfy the triangle inequalities I1 <= I2 + I3; check_inertia=False loads it as written)")
+    if mass == 0 and w.max() > tol:
+        raise InputError(f"{where}: {what} has no mass but a non-zero inertia; check_inertia=False loads it as written")
 
 
 def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: str,
@@ -222,7 +221,10 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
         raise InputError(f"{where}: expected one root link, found {len(roots)} ({', '.join(roots[:6])}); "
                          "the file is not one tree")
     for link in links.values():
-        _check_inertial(link, where, check_inertia)
+        if link.mass < 0:
+            raise InputError(f"{where}: link {link.name!r} has negative mass {link.mass:g} kg")
+        if not np.allclose(link.inertia, link.inertia.T, atol=1e-12 * max(1.0, np.abs(link.inertia).max())):
+            raise InputError(f"{where}: link {link.name!r} has a non-symmetric inertia tensor")
     children: Dict[str, List[str]] = {ln: [] for ln in links}
     for ln, link in links.items():  # the file's order
         if link.parent is not None:
@@ -267,6 +269,12 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
         m_b[b] += link.mass
         h_b[b] += link.mass * c
         I_b[b] += R @ link.inertia @ R.T + link.mass * (c @ c * np.eye(3) - np.outer(c, c))
+    if check_inertia:  # the bodies the dynamics sees (links fixed to the base never move)
+        for i, b in enumerate(bodies):
+            c = h_b[i] / m_b[i] if m_b[i] > 0 else np.zeros(3)
+            Ic = I_b[i] - m_b[i] * (c @ c * np.eye(3) - np.outer(c, c))
+            fused = [ln for ln, (k, _, _) in body_of.items() if k == i and ln != b["link"]]
+            _check_body(b["link"], fused, m_b[i], c, Ic, where)
     # a moving subtree with no mass and no inertia makes M singular
     sub_m, sub_I = m_b.copy(), np.array([np.trace(x) for x in I_b])
     for i in reversed(range(n)):
@@ -383,10 +391,12 @@ def from_urdf(path_or_xml, *, gravity: Optional[Sequence[float]] = None, mimic: 
       mimic: ``"independent"`` (default; a mimic joint keeps its own coordinate, as in
         Pinocchio) or ``"couple"`` (its value follows its leader's).
       friction_velocity: smoothing velocity of the friction loss ``tanh(q̇ / v_f)``.
-      check_inertia: refuse inertias that are not physical (not positive semi-definite, or
-        principal moments that violate the triangle inequalities, as MuJoCo does); some
-        published files (e.g. the Allegro hand's) violate them slightly: ``False`` loads
-        them as written (Pinocchio's behaviour). A negative mass is always refused.
+      check_inertia: refuse moving bodies (each link with the links fused into it) whose
+        inertia is not physical: not positive semi-definite about the centre of mass,
+        principal moments that violate the triangle inequalities (as MuJoCo does), inertia
+        without mass. Some published files (e.g. the Allegro hand's) violate them slightly:
+        ``False`` loads them as written (Pinocchio's behaviour). Links fixed to the base are
+        not checked (they never move); a negative mass is always refused.
       name: the System's name (default: the robot's).
 
     Returns:
