@@ -31,7 +31,7 @@ import numpy as np
 
 from dynamo._core import engine
 from dynamo._core.validation import is_concrete, is_concrete_tree, user_stacklevel
-from dynamo._forms import Form, FormData, elementwise_forces, resolve, system_of
+from dynamo._forms import Engine, Form, FormData, chain_of, elementwise_forces, resolve, system_of
 from dynamo.errors import InputError
 
 Array = jax.Array
@@ -238,8 +238,8 @@ class CompiledDynamics:
         return self._call("gravity", layout, params, ("q", q))
 
     def coriolis_matrix(self, q, qd, params=None, *, layout: str = "batch_first") -> Array:
-        """The Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric), by the engine
-        whatever the form."""
+        """The Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric): from this form's M
+        for a rigid tree (forward JVPs of M), by the engine otherwise."""
         return self._call("coriolis_matrix", layout, params, ("q", q), ("qd", qd))
 
     def forward_dynamics(self, q, qd, u, params=None, *, layout: str = "batch_first") -> Array:
@@ -262,6 +262,15 @@ def _as(a, dtype):
     return a if a.dtype == dtype else a.astype(dtype)
 
 
+def christoffel_from_mass_matrix(mass_matrix, q: Array, qd: Array) -> Array:
+    """The Christoffel C ``(n, n)`` of ``q ↦ M(q)`` at one state: ``C_ij = Σ_k Γ_ijk q̇_k``
+    with ``Γ_ijk = ½ (∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i)``, i.e. ``C = ½ (Ṁ + J − Jᵀ)``
+    with ``Ṁ`` the JVP of M along q̇ and ``J = ∂(M(q) q̇)/∂q`` (n forward JVPs)."""
+    M_dot = jax.jvp(mass_matrix, (q,), (qd,))[1]
+    J = jax.jacfwd(lambda q_: mass_matrix(q_) @ qd)(q)
+    return 0.5 * (M_dot + J - J.T)
+
+
 def _program(model_ref, form: Form, quantity: str, layout: str):
     """The function that ``jax.jit`` compiles: the model is read through its weak reference
     at trace time only, so the compiled program does not keep it alive."""
@@ -282,6 +291,10 @@ def _program(model_ref, form: Form, quantity: str, layout: str):
         if quantity == "inverse_dynamics":
             return lambda q, qd, qdd: form.inverse_dynamics(model, data, q, qd, qdd), True
         if quantity == "coriolis_matrix":
+            if chain_of(model) is not None and form.gives_mass_matrix and not isinstance(form, Engine):
+                # a rigid tree: the Christoffel C from the form's M (no derivative of L)
+                return lambda q, qd: christoffel_from_mass_matrix(
+                    lambda q_: form.mass_matrix_and_bias(model, data, q_, jnp.zeros_like(q_))[0], q, qd), None
             return lambda q, qd: engine.coriolis_matrix(L, q, qd, data.params), None
         return lambda q, qd: engine.energy(L, q, qd, data.params), None  # energy
 

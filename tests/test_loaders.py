@@ -315,3 +315,16 @@ def test_mjcf_joint_ref_and_degrees():
     qd = np.array([[0.5, 0.2], [-0.3, 0.1]])
     ref = _mujoco_reference(m, s.q_names, q, qd, np.zeros_like(q))
     assert _rel(s.mass_matrix(q, form="aba"), ref["M"]) <= TOL and _rel(s.bias(q, qd, form="aba"), ref["bias"]) <= TOL
+
+
+def test_coriolis_from_the_tree_mass_matrix(tree):
+    """C from the composite-rigid-body M (forward JVPs) = the engine's Christoffel C, and
+    Ṁ − 2C is skew."""
+    _, s = tree
+    q, qd, _ = _states(s, 6)
+    C_engine = np.asarray(s.coriolis_matrix(q, qd))
+    C_tree = np.asarray(s.coriolis_matrix(q, qd, form="aba"))
+    assert _rel(C_tree, C_engine) <= 1e-12
+    M_dot = np.asarray(jax.vmap(lambda a, b: jax.jvp(lambda x: s.mass_matrix(x, form="aba"), (a,), (b,))[1])(q, qd))
+    skew = M_dot - 2 * C_tree
+    assert _rel(skew, -np.swapaxes(skew, 1, 2)) <= 1e-12

@@ -312,9 +312,12 @@ class System:
         """G(q) ``(..., n)``."""
         return self._evaluate("gravity", params, form, (("q", q),))
 
-    def coriolis_matrix(self, q, qd, params=None) -> Array:
-        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric)."""
-        return self._evaluate("coriolis_matrix", params, "engine", (("q", q), ("qd", qd)))
+    def coriolis_matrix(self, q, qd, params=None, *, form="engine") -> Array:
+        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric), by the engine (third
+        derivatives of L). For a rigid tree (``chain`` set) ``form="aba"`` or ``"jacobian"``
+        gives C from that form's M instead, ``½ (Ṁ + ∂(M q̇)/∂q − ∂(M q̇)/∂qᵀ)``, by forward
+        JVPs of M (the same C to ~1e-13; tests/test_loaders.py)."""
+        return self._evaluate("coriolis_matrix", params, form, (("q", q), ("qd", qd)))
 
     def passive_force(self, q, qd, params=None) -> Array:
         """The system's passive non-conservative force (zeros if it has none) ``(n,)``."""
