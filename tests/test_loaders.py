@@ -207,6 +207,9 @@ def test_mimic_coupling(panda):
     M, b = fast.dynamics(panda, E @ q8, E @ qd8, form="aba")
     M8, b8 = fast.dynamics(coupled, q8, qd8, form="linearized")
     assert _rel(M8, E.T @ M @ E) <= 1e-12 and _rel(b8, E.T @ b) <= 1e-12
+    R, p = coupled.forward_kinematics(q8, "panda_rightfinger")
+    R9, p9 = panda.forward_kinematics(E @ q8, "panda_rightfinger")
+    assert _rel(R, R9) <= 1e-15 and _rel(p, p9) <= 1e-15
 
 
 def test_missing_meshes_are_no_error(tmp_path):

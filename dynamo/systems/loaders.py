@@ -355,6 +355,12 @@ def _coupled(tree: RigidTree, system: System, mimics, where: str) -> System:
         return jnp.asarray(E.T, q.dtype) @ tree.passive_force(*expand(q, qd), p)
 
     sample_full = system.sample_q
+    from dynamo.systems._kinematics import FunctionKinematics
+
+    full_kinematics = system.kinematics
+    kinematics = FunctionKinematics(
+        {f: (lambda q, p, f=f: full_kinematics.pose(expand(q, q)[0], f, p)) for f in full_kinematics.frame_names},
+        n_dof=len(free), name=tree.name, uses_params=False)
 
     def sample_q(key, shape=()):
         """Leader configurations uniform in their joint limits."""
@@ -364,7 +370,7 @@ def _coupled(tree: RigidTree, system: System, mimics, where: str) -> System:
                   name=tree.name, param_units=system.param_units, force=force if system.force else None,
                   positive_params=system.positive_params,
                   description=f"{system.description}, mimic joints coupled ({', '.join(mimics)})",
-                  sample_q=sample_q, identification=system.identification)
+                  sample_q=sample_q, identification=system.identification, kinematics=kinematics)
 
 
 def _read(path_or_text: str, kind: str) -> Tuple[str, str, Optional[str]]:
