@@ -5,6 +5,8 @@
     dynamo run CONFIG.toml [--out DIR] [--force]
     dynamo systems
     dynamo export-mjcf SYSTEM | --urdf ROBOT.urdf | --mjcf ROBOT.xml -o OUT.xml [--check]
+    dynamo identify --robot ROBOT --data LOG --out DIR [--fit ...] [--cutoff-hz F] [--heldout 0.2] ...
+    dynamo excite --robot ROBOT --out TRAJ.csv [--harmonics 5] [--base-frequency 0.1] [--qd-max ...]
     dynamo bench [--quick] [--systems S,..] [--batches B,..] [--dtypes float32,float64] [--out DIR]
 """
 
@@ -25,6 +27,8 @@ EPILOG = """examples:
   dynamo systems                 list the registered systems
   dynamo export-mjcf carm -o carm.xml
   dynamo export-mjcf --urdf robot.urdf -o robot.xml --check
+  dynamo excite --robot robot.urdf --out traj.csv    an optimized excitation trajectory for your robot
+  dynamo identify --robot robot.urdf --data log.csv --out runs/ident   identify it from a recorded log
   dynamo bench --quick           a < 2 min benchmark (JSON records, markdown table, plot)
 """
 
@@ -80,6 +84,58 @@ def _parser() -> argparse.ArgumentParser:
     x.add_argument("--check", action="store_true", help="read the file back with MuJoCo and compare M and the "
                                                         "bias with dynamo's at random states (exit 1 above 1e-10)")
     x.add_argument("--states", type=int, default=100, help="random states of --check (default: 100)")
+
+    i = sub.add_parser("identify", help="identify a robot's inertial and friction parameters from a recorded log",
+                       description="Read ROBOT (a URDF/MJCF path or a registered name) and LOG (CSV with a header "
+                                   "row, or NPZ: columns t, q_<joint>, tau_<joint>, optional qd_<joint>, "
+                                   "qdd_<joint>), filter and differentiate, fit the base parameters (OLS, WLS with "
+                                   "standard errors) and a physically consistent full set, validate on the held-out "
+                                   "end of the log, and write DIR atomically: metrics.json, parameters.json, "
+                                   "summary.txt, plots, identified.urdf / identified.xml.")
+    i.add_argument("--robot", required=True, metavar="ROBOT", help="URDF or MJCF path, or a registered system name")
+    i.add_argument("--data", required=True, metavar="LOG", help="the recorded log (CSV or NPZ)")
+    i.add_argument("--out", required=True, metavar="DIR", help="report folder")
+    i.add_argument("--fit", default="inertial,armature,viscous,coulomb,offset",
+                   help="comma-separated groups to fit (default: inertial,armature,viscous,coulomb,offset)")
+    i.add_argument("--filter", default="butterworth", choices=("butterworth", "savgol"))
+    i.add_argument("--cutoff-hz", type=float, default=None, help="low-pass cutoff (default: min(10 Hz, 0.2 fs))")
+    i.add_argument("--filter-order", type=int, default=4)
+    i.add_argument("--savgol-half-window", type=int, default=25, help="samples (filter = savgol)")
+    i.add_argument("--trim", type=int, default=None, help="samples trimmed at each end after filtering")
+    i.add_argument("--downsample", type=int, default=1, help="keep every k-th sample after filtering")
+    i.add_argument("--heldout", type=float, default=0.2, help="fraction at the end of the log kept for validation")
+    i.add_argument("--heldout-data", default=None, metavar="LOG2", help="validate on this log instead")
+    i.add_argument("--rank-tolerance", type=float, default=1e-6,
+                   help="smallest scaled singular value (relative) of an excited combination")
+    i.add_argument("--min-speed", type=float, default=0.0,
+                   help="fit only equations of joints moving at least this fast (rad/s), e.g. to skip stiction")
+    i.add_argument("--physical-steps", type=int, default=4000, help="optax steps of the physically consistent fit")
+    i.add_argument("--no-physical", action="store_true", help="skip the physically consistent fit")
+    i.add_argument("--true-params", default=None, metavar="JSON",
+                   help="a JSON file of true parameter values (simulated logs): adds the base-parameter errors")
+    i.add_argument("--force", action="store_true", help="replace an earlier report folder DIR")
+
+    e = sub.add_parser("excite", help="an optimized excitation trajectory for identification on a real robot",
+                       description="Optimize a finite Fourier trajectory (at rest at t = 0 and at each period's end) "
+                                   "within the joint position, velocity and acceleration limits to minimize the "
+                                   "condition number of the stacked base regressor; write it as CSV (t, q_<joint>) "
+                                   "and print its condition number.")
+    e.add_argument("--robot", required=True, metavar="ROBOT", help="URDF or MJCF path, or a registered system name")
+    e.add_argument("--out", required=True, metavar="TRAJ.csv")
+    e.add_argument("--harmonics", type=int, default=5)
+    e.add_argument("--base-frequency", type=float, default=0.1, help="Hz (the series repeats every 1/f s)")
+    e.add_argument("--periods", type=int, default=1)
+    e.add_argument("--rate", type=float, default=500.0, help="sample rate of the CSV, Hz")
+    for flag, what in (("q-min", "rad or m"), ("q-max", "rad or m"), ("qd-max", "rad/s"), ("qdd-max", "rad/s²")):
+        e.add_argument(f"--{flag}", default=None, help=f"one number or a comma-separated list per joint ({what}); "
+                                                       "default from the file")
+    e.add_argument("--margin", type=float, default=0.1, help="fraction of each joint's range kept clear of its "
+                                                             "limits (default 0.1)")
+    e.add_argument("--fit", default="inertial,armature,viscous,coulomb,offset", help="the groups to be identified")
+    e.add_argument("--steps", type=int, default=200, help="optax steps on the condition number")
+    e.add_argument("--grid", type=int, default=200, help="points per period where the condition number is computed")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--derivatives", action="store_true", help="also write qd_<joint>, qdd_<joint> columns")
 
     b = sub.add_parser("bench", help="benchmark dynamics and rollouts against MJX, MuJoCo, Pinocchio",
                        description="Measure M, bias, C, forward dynamics, RK4 rollouts, gradients and "
@@ -203,6 +259,57 @@ def _export_mjcf(args) -> int:
     return 0 if ok else 1
 
 
+def _identify(args) -> int:
+    import json
+
+    from dynamo import _identify_data
+
+    true = None
+    if args.true_params:
+        try:
+            with open(args.true_params) as f:
+                true = json.load(f)
+        except (OSError, ValueError) as err:
+            raise DynamoError(f"--true-params {args.true_params}: cannot read a JSON object: {err}") from None
+    system = _identify_data.load_robot(args.robot)
+    offsets = true.pop("offsets", None) if isinstance(true, dict) else None
+    result = _identify_data.from_log(
+        system, args.data, fit=args.fit, filter=args.filter, cutoff_hz=args.cutoff_hz, filter_order=args.filter_order,
+        savgol_half_window=args.savgol_half_window, trim=args.trim, heldout=args.heldout,
+        heldout_log=args.heldout_data, rank_tolerance=args.rank_tolerance, downsample=args.downsample,
+        true_params=true, true_offsets=offsets, physical=not args.no_physical, physical_steps=args.physical_steps,
+        min_speed=args.min_speed)
+    result.write(args.out, force=args.force)
+    print(result.summary())
+    print(f"results: {args.out}")
+    return 0
+
+
+def _numbers(text):
+    if text is None:
+        return None
+    try:
+        v = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        raise DynamoError(f"expected a number or a comma-separated list of numbers, got {text!r}") from None
+    return v[0] if len(v) == 1 else v
+
+
+def _excite(args) -> int:
+    from dynamo import _identify_data
+
+    traj = _identify_data.excite(
+        args.robot, harmonics=args.harmonics, base_frequency=args.base_frequency, periods=args.periods,
+        rate=args.rate, q_min=_numbers(args.q_min), q_max=_numbers(args.q_max), qd_max=_numbers(args.qd_max),
+        qdd_max=_numbers(args.qdd_max), margin=args.margin, fit=args.fit, steps=args.steps, grid=args.grid,
+        seed=args.seed)
+    _identify_data.write_trajectory_csv(args.out, traj, derivatives=args.derivatives)
+    print(f"condition number {traj['condition_number']:.4g} (random start {traj['condition_number_initial']:.4g}), "
+          f"{traj['n_base_params']} base parameters, {traj['t'].size} samples over {traj['t'][-1]:.4g} s")
+    print(f"trajectory: {args.out}")
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     from dynamo._runtime import configure_xla_cpu, one_cpu_device_per_core
 
@@ -210,7 +317,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     # before any computation (dynamo/_runtime.py); benchmarks measure XLA's default threading
     configure_xla_cpu(threading=args.command != "bench")
-    if args.command in ("run", "verify"):  # not bench: it measures the plan's cost
+    if args.command in ("run", "verify", "identify", "excite"):  # not bench: it measures the plan's cost
         from dynamo import _fast
 
         os.environ.setdefault(_fast.PLAN_CACHE_ENV, _fast.default_plan_cache())
@@ -221,7 +328,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     try:
         return {"verify": _verify, "run": _run, "systems": _systems,
-                "export-mjcf": _export_mjcf, "bench": _bench}[args.command](args)
+                "export-mjcf": _export_mjcf, "bench": _bench, "identify": _identify,
+                "excite": _excite}[args.command](args)
     except DynamoError as err:
         print(f"dynamo {args.command}: error: {err}", file=sys.stderr)
         return 2
