@@ -75,16 +75,26 @@ def load_robot(robot):
         raise InputError(f"robot must be a URDF/MJCF path, a registered name or a dynamo.System, got "
                          f"{type(robot).__name__}")
     s = str(robot)
+    if os.path.isfile(s):  # one System per file version: its compiled programs are reused
+        st = os.stat(s)
+        return _load_file(os.path.abspath(s), st.st_mtime_ns, st.st_size)
+    if s.lower().endswith((".urdf", ".xml", ".mjcf")):
+        raise InputError(f"robot file {s!r} does not exist")
+    return systems.load(s)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_file(s: str, mtime_ns: int, size: int):
+    from dynamo import systems
+
     low = s.lower()
     if low.endswith(".urdf"):
         return systems.from_urdf(s)
     if low.endswith((".xml", ".mjcf")):
         return systems.from_mjcf(s)
-    if os.path.isfile(s):
-        with open(s, encoding="utf-8", errors="replace") as f:
-            head = f.read(4000)
-        return systems.from_urdf(s) if "<robot" in head else systems.from_mjcf(s)
-    return systems.load(s)
+    with open(s, encoding="utf-8", errors="replace") as f:
+        head = f.read(4000)
+    return systems.from_urdf(s) if "<robot" in head else systems.from_mjcf(s)
 
 
 def _tree(system):

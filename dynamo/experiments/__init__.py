@@ -25,6 +25,7 @@ KINDS = {
     "carm_torques": "dynamo.experiments.carm_torques",
     "identify": "dynamo.experiments.identify",
     "identify_flexpar": "dynamo.experiments.identify_flexpar",
+    "identify_data": "dynamo.experiments.identify_data",
     "itae_textbook": "dynamo.experiments.itae_textbook",
     "tune_flexpar": "dynamo.experiments.tune_flexpar",
     "tune_tracking": "dynamo.experiments.tune_tracking",
