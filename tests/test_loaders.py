@@ -331,3 +331,24 @@ def test_coriolis_from_the_tree_mass_matrix(tree):
     M_dot = np.asarray(jax.vmap(lambda a, b: jax.jvp(lambda x: s.mass_matrix(x, form="aba"), (a,), (b,))[1])(q, qd))
     skew = M_dot - 2 * C_tree
     assert _rel(skew, -np.swapaxes(skew, 1, 2)) <= 1e-12
+
+
+def test_tuning_through_a_loaded_robot(ur5):
+    """Gains by gradient descent through differentiable rollouts of a robot read from URDF
+    (the articulated-body algorithm under forward-mode jax derivatives): the ITAE of a PD
+    regulation with gravity compensation falls."""
+    q_goal = jnp.asarray(ur5.sample_q(jax.random.PRNGKey(8)))
+    q0 = q_goal + 0.2
+    G = ur5.gravity(q_goal)
+
+    def policy(t, x, gains):
+        q, qd = x[:ur5.n_dof], x[ur5.n_dof:]
+        return G + jnp.exp(gains[0]) * (q_goal - q) - jnp.exp(gains[1]) * qd
+
+    def loss(gains, _):
+        traj = dynamo.simulate(ur5, q0, jnp.zeros_like(q0), dt=2e-3, steps=40, policy=policy,
+                               policy_params=gains, check_finite=False)
+        return dynamo.tune.itae(traj.t, traj.q - q_goal)
+
+    result = dynamo.tune.tune(loss, jnp.array([3.0, 1.0]), steps=3, learning_rate=0.3, grad="forward")
+    assert np.isfinite(np.asarray(result.loss)).all() and float(result.best_loss) < float(result.loss[0])
