@@ -29,6 +29,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from dynamo.errors import InputError
+from dynamo.systems.loaders import strip_meshes
 
 __all__ = ["ENGINES", "QUANTITIES", "TOLERANCE", "FileReport", "check_file", "check_rows", "format_report", "load",
            "mujoco_model", "mujoco_urdf", "pinocchio_model"]
@@ -86,26 +87,6 @@ def mujoco_urdf(urdf_text: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def _strip_meshes(text: str) -> str:
-    root = ET.fromstring(text)
-    for asset in root.iter("asset"):
-        for el in list(asset):
-            if el.tag in ("mesh", "hfield", "texture", "skin"):
-                asset.remove(el)
-    for material in root.iter("material"):
-        material.attrib.pop("texture", None)
-    for body in list(root.iter("body")) + list(root.iter("worldbody")):
-        for geom in list(body.findall("geom")):
-            if geom.get("type") == "mesh" or geom.get("mesh") is not None:
-                body.remove(geom)
-    for default in root.iter("default"):
-        for geom in default.findall("geom"):
-            geom.attrib.pop("mesh", None)
-            if geom.get("type") == "mesh":
-                geom.attrib.pop("type")
-    return ET.tostring(root, encoding="unicode")
-
-
 def mujoco_model(system, path: str | None = None):
     """MuJoCo's own reading of the file ``system`` was loaded from (``system.chain.source``;
     ``path`` for an MJCF's relative assets), gravity set to the system's, constraints and
@@ -120,7 +101,7 @@ def mujoco_model(system, path: str | None = None):
             try:
                 model = (mujoco.MjModel.from_xml_path(path) if path else mujoco.MjModel.from_xml_string(text))
             except ValueError:
-                model = mujoco.MjModel.from_xml_string(_strip_meshes(text))
+                model = mujoco.MjModel.from_xml_string(strip_meshes(text)[0])
     except ValueError as err:
         raise InputError(f"MuJoCo cannot read the {kind.upper()}: {(str(err).splitlines() or ['?'])[0]}") from None
     model.opt.gravity[:] = [float(system.params[f"g{a}"]) for a in "xyz"]

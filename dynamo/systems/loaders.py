@@ -37,7 +37,7 @@ from dynamo.errors import InputError
 from dynamo.systems._system import System
 from dynamo.systems.rigid_tree import FRICTION_VELOCITY, INERTIAL_KEYS, RigidTree, TENSOR_INDEX, build_system
 
-__all__ = ["from_urdf", "from_mjcf", "from_mujoco", "GRAVITY"]
+__all__ = ["from_urdf", "from_mjcf", "from_mujoco", "strip_meshes", "GRAVITY"]
 
 #: default gravity in the base frame, m/s² (Pinocchio's and MuJoCo's)
 GRAVITY = (0.0, 0.0, -9.81)
@@ -423,7 +423,7 @@ def from_urdf(path_or_xml, *, gravity: Optional[Sequence[float]] = None, mimic: 
 # MJCF, through MuJoCo's compiler
 # ---------------------------------------------------------------------------------------
 
-def _strip_meshes(text: str) -> Tuple[str, List[str]]:
+def strip_meshes(text: str) -> Tuple[str, List[str]]:
     """The MJCF without mesh assets and mesh geoms; the bodies that lost a mesh geom."""
     root = ET.fromstring(text)
     for asset in root.iter("asset"):
@@ -464,7 +464,7 @@ def from_mjcf(path_or_xml, *, gravity: Optional[Sequence[float]] = None,
         if "<mesh" not in text and "<hfield" not in text and "<texture" not in text:
             raise InputError(f"MuJoCo cannot compile {where}: {message}") from None
         try:
-            stripped, touched = _strip_meshes(text)
+            stripped, touched = strip_meshes(text)
         except ET.ParseError as perr:
             raise InputError(f"{where} is not valid XML: {perr}") from None
         if touched:
