@@ -503,6 +503,8 @@ class LogIdentification:
 
         plt = pyplot()
         h = self.heldout
+        step = max(1, h["t"].size // 1500)  # lines of at most ~1500 points
+        h = {k: v[::step] for k, v in h.items()}
         n = self.system.n_dof
         cols = 2 if n > 1 else 1
         rows = int(np.ceil(n / cols))
@@ -523,7 +525,7 @@ class LogIdentification:
                 axes[k // cols][k % cols].axis("off")
             axes[0][0].legend(fontsize=7) if not resid else None
             fig.suptitle(("residuals" if resid else "measured vs predicted torque") + " on the held-out part")
-            fig.tight_layout()
+            fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.9, hspace=0.45, wspace=0.25)
             results.savefig(name, fig)
         r = len(self.base_names)
         fig, ax = plt.subplots(figsize=(8, 0.18 * r + 1.5))
@@ -537,7 +539,7 @@ class LogIdentification:
         ax.invert_yaxis()
         ax.legend(fontsize=7)
         ax.set_title("base parameters (SI units)")
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.3, right=0.97, bottom=0.05, top=0.95)
         results.savefig("base_parameters.png", fig)
 
 

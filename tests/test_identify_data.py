@@ -113,6 +113,15 @@ def log_csv(ur5, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def short_csv(log_csv, tmp_path_factory):
+    """The first 10 s of the log (for the command-line runs)."""
+    lines = open(log_csv).read().splitlines()[:5001]
+    path = tmp_path_factory.mktemp("short") / "ur5_short.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
 def result(ur5, log_csv):
     return identify.from_log(ur5, log_csv, true_params=true_joint_params(ur5, JOINT), min_speed=0.05)
 
@@ -253,24 +262,24 @@ def test_write_is_atomic(result, tmp_path, monkeypatch):
     assert not any(p.name.startswith(".failed") for p in tmp_path.iterdir())
 
 
-def test_cli_identify(log_csv, tmp_path, capsys):
+def test_cli_identify(short_csv, tmp_path, capsys):
     from dynamo.cli import main
 
     out = str(tmp_path / "cli")
-    rc = main(["identify", "--robot", robot_path("ur5"), "--data", log_csv, "--out", out, "--min-speed", "0.05",
+    rc = main(["identify", "--robot", robot_path("ur5"), "--data", short_csv, "--out", out, "--min-speed", "0.05",
                "--no-physical", "--heldout", "0.25"])
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "held-out torque relative RMS error" in text
     metrics = json.load(open(os.path.join(out, "metrics.json")))
-    assert metrics["heldout_torque_rel_rmse"]["overall"] < 1.5 * NOISE
+    assert metrics["heldout_torque_rel_rmse"]["overall"] < 2.5 * NOISE  # 7.5 s fitted (the full log: 1.5x)
     assert os.path.isfile(os.path.join(out, "identified.urdf"))
-    assert main(["identify", "--robot", robot_path("ur5"), "--data", log_csv, "--out", out]) == 2  # exists
+    assert main(["identify", "--robot", robot_path("ur5"), "--data", short_csv, "--out", out]) == 2  # exists
     assert "already exists" in capsys.readouterr().err
 
 
-def test_dropped_and_jittered_samples_reported(ur5, log_csv):
-    cols = identify.read_log(log_csv, ur5.q_names)
+def test_dropped_and_jittered_samples_reported(ur5, short_csv):
+    cols = identify.read_log(short_csv, ur5.q_names)
     keep = np.ones(cols["t"].size, bool)
     keep[[1000, 1001, 2500]] = False
     log = {"t": cols["t"][keep]}
@@ -280,7 +289,7 @@ def test_dropped_and_jittered_samples_reported(ur5, log_csv):
     pre = res.metrics["preprocessing"]
     assert pre["dropped_samples"] == 3 and pre["resampled"]
     assert any("dropped" in w for w in pre["warnings"])
-    assert res.metrics["heldout_torque_rel_rmse"]["overall"] < 1.5 * NOISE
+    assert res.metrics["heldout_torque_rel_rmse"]["overall"] < 2.5 * NOISE
 
 
 # -- bad data: one-line errors naming the column or the row ---------------------------------
@@ -393,17 +402,17 @@ def _read_csv(path):
     return {h: data[:, k] for k, h in enumerate(header)}
 
 
-def test_toml_identify_data(log_csv, tmp_path):
+def test_toml_identify_data(short_csv, tmp_path):
     """``dynamo run`` with ``experiment = "identify_data"``: the same report."""
     from dynamo.experiments import run_config
 
     cfg = tmp_path / "ident.toml"
-    cfg.write_text(f'experiment = "identify_data"\nrobot = "{robot_path("ur5")}"\ndata = "{log_csv}"\n'
+    cfg.write_text(f'experiment = "identify_data"\nrobot = "{robot_path("ur5")}"\ndata = "{short_csv}"\n'
                    'fit = ["inertial", "viscous", "coulomb", "offset", "armature"]\nmin_speed = 0.05\n'
                    '[filter]\ncutoff_hz = 10.0\n[physical_fit]\nenabled = false\n')
     out = run_config(str(cfg), str(tmp_path / "run"), progress=False)
     metrics = json.load(open(os.path.join(out, "metrics.json")))
-    assert metrics["heldout_torque_rel_rmse"]["overall"] < 1.5 * NOISE
+    assert metrics["heldout_torque_rel_rmse"]["overall"] < 2.5 * NOISE  # 8 s fitted
     for name in ("config.json", "parameters.json", "identified.urdf", "heldout_torque.png"):
         assert os.path.isfile(os.path.join(out, name))
     bad = tmp_path / "bad.toml"
