@@ -423,8 +423,11 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
          explain: bool = False) -> Union[Form, Tuple[Form, str]]:
     """The form ``form="auto"`` stands for.
 
-    * a rigid-body tree (a ``SerialArm``, or a System read from MJCF or URDF): :class:`ArticulatedBody` for q̈ and rollouts
-      (``forward_dynamics_only=True``), :class:`Jacobian` for M and the bias;
+    * a rigid-body tree (a ``SerialArm``, or a System read from MJCF or URDF):
+      :class:`ArticulatedBody` (q̈ by the articulated-body algorithm, M by the composite-
+      rigid-body algorithm, the bias and τ by Newton–Euler: 5–17× faster than the Jacobian
+      form's M and bias at batch 1024 on arm6, the UR5, the Panda and the Allegro hand,
+      docs/performance.md);
     * another system: :class:`Trigonometric` where its plan applies (tried once per system,
       for up to 6 angles; the compact program for plans of more than
       :data:`AUTO_TRIG_COMPACT_ABOVE_TERMS` terms), else :class:`Linearized` (continuum
@@ -436,9 +439,9 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
     ``explain=True`` returns ``(form, reason)``, the reason one line of text.
     """
     if chain_of(model) is not None:
-        form, why = ((ArticulatedBody(), "a rigid-body tree: the articulated-body algorithm for q̈")
-                     if forward_dynamics_only else
-                     (Jacobian(), "a rigid-body tree: M in Jacobian form, the bias by Newton–Euler"))
+        form, why = ArticulatedBody(), ("a rigid-body tree: the articulated-body algorithm for q̈" if forward_dynamics_only
+                                        else "a rigid-body tree: M by the composite-rigid-body algorithm, the bias "
+                                             "by Newton–Euler")
     else:
         n = system_of(model).n_dof
         if traced and trigpoly.max_grid_samples(n) > AUTO_TRIG_TRACED_MAX_SAMPLES:

@@ -369,7 +369,7 @@ def test_a_system_read_from_a_chain_runs_the_rigid_body_forms():
     arm = serial_arm.generate(2, seed=0)
     s = arm.system
     assert s.chain is arm
-    assert forms.auto(s) == forms.Jacobian() and forms.auto(s, forward_dynamics_only=True) == forms.ArticulatedBody()
+    assert forms.auto(s) == forms.ArticulatedBody() and forms.auto(s, forward_dynamics_only=True) == forms.ArticulatedBody()
     q, qd, u = _rng_states(2, (3,), seed=6)
     np.testing.assert_allclose(s.forward_dynamics(q, qd, u), s.forward_dynamics(q, qd, u, form="engine"),
                                rtol=1e-11, atol=1e-11)

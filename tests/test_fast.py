@@ -65,7 +65,7 @@ def test_jacobian_form_batch_last(arm_case):
 
 def test_jacobian_form_one_state(arm_case):
     arm, q, qd, u, M, b, qdd = arm_case
-    M1, b1 = fast.dynamics(arm, q[0], qd[0])  # auto = jacobian for a SerialArm
+    M1, b1 = fast.dynamics(arm, q[0], qd[0], form="jacobian")
     assert _rel(M1, M[0]) <= REL and _rel(b1, b[0]) <= REL
 
 

@@ -128,13 +128,13 @@ def test_third_party_urdf_vs_pinocchio_and_mujoco(name, request):
     s = request.getfixturevalue(name)
     path = robot_path(name)
     q, qd, tau = _states(s, 1)
-    # auto: M in Jacobian form, the bias by Newton–Euler JVPs, q̈ by the articulated-body
-    # algorithm; aba: M by the composite-rigid-body algorithm, bias and τ by Newton–Euler
+    # auto (= aba): q̈ by the articulated-body algorithm, M by the composite-rigid-body
+    # algorithm, bias and τ by Newton–Euler; jacobian: M in Jacobian form, the bias by JVPs
     _check_all_forms(s, q, qd, tau, _pinocchio_reference(pin.buildModelFromUrdf(path), s.q_names, q, qd, tau),
                      forms=("auto",), passive_in_qdd=False)
     with open(path) as f:
         m = mujoco.MjModel.from_xml_string(urdf_for_mujoco(f.read()))
-    _check_all_forms(s, q, qd, tau, _mujoco_reference(m, s.q_names, q, qd, tau), forms=("aba",))
+    _check_all_forms(s, q, qd, tau, _mujoco_reference(m, s.q_names, q, qd, tau), forms=("jacobian",))
 
 
 def test_structure_of_the_panda(panda):
@@ -192,8 +192,9 @@ def test_friction_loss_is_smooth_and_the_same_in_every_form():
 
 
 def test_auto_picks_the_tree_algorithms(panda):
-    form, why = dynamo.forms.auto(panda, forward_dynamics_only=True, explain=True)
-    assert form == dynamo.forms.ArticulatedBody() and "tree" in why
+    for fd_only in (True, False):
+        form, why = dynamo.forms.auto(panda, forward_dynamics_only=fd_only, explain=True)
+        assert form == dynamo.forms.ArticulatedBody() and "tree" in why
 
 
 def test_mimic_coupling(panda):
