@@ -937,11 +937,19 @@ def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: 
         (f, _), hist = jax.lax.scan(step, (free, opt.init(free)), None, length=steps)
         return f, hist
 
-    cond0 = float(np.exp(jax.jit(log_cond)(free0)))
+    cols_np = np.asarray(cols)
+
+    def condition(c):  # with the compiled regressor of from_log (no gradient program)
+        q, qd, qdd = (np.asarray(x) for x in fourier_trajectory(c, mid, omega, t_grid))
+        Y = regressor_rows(system, q, qd, qdd)[:, cols_np]
+        sv = np.linalg.svd(Y / np.linalg.norm(Y, axis=0), compute_uv=False)
+        return float(sv[0] / sv[-1])
+
+    cond0 = condition(feasible(free0, t_check))
     free, hist = run(free0) if steps > 0 else (free0, jnp.zeros(0))
     free = jnp.where(jnp.isfinite(free), free, free0)
     c = feasible(free, t_check)
-    cond = float(np.exp(jax.jit(log_cond)(free)))
+    cond = condition(c)
     T = int(round(periods * rate / base_frequency))
     t = np.arange(T + 1) / rate
     # exact feasibility on the output grid too (a finer check than the optimizer's)
