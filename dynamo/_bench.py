@@ -5,7 +5,18 @@ Systems: ``arm6`` (``benchmarks/models/arm6.xml``, the 6-DOF arm of the performa
 issue's baseline figures), ``arm2`` … ``arm12`` (:func:`dynamo.systems.serial_arm.generate`
 with seed 0: one MJCF, so MJX, MuJoCo and Pinocchio run the identical model), ``phantom``
 and ``carm`` (dynamo's Lagrangians vs the published closed forms; ``carm`` also vs MJX,
-MuJoCo and Pinocchio on its exported MJCF).
+MuJoCo and Pinocchio on its exported MJCF), and the rigid trees read from URDF (issue 26):
+``panda`` (Franka Panda, 9 joints incl. the 2 prismatic fingers) and ``allegro`` (Allegro
+right hand, 16 joints; read with ``check_inertia=False``: its file violates the triangle
+inequality slightly) from the package ``example-robot-data``. For these, MuJoCo, MJX and
+Pinocchio read the same URDF themselves (:mod:`dynamo._verify_file`: visuals stripped,
+constraints and actuation disabled; for ``allegro`` MuJoCo needs ``balanceinertia="true"``,
+so its inertias differ slightly from dynamo's and Pinocchio's: fine for timing); states are
+matched by joint name. ``allegro`` is timed with its joint damping and friction loss zeroed
+(dynamo's params, MuJoCo's ``dof_damping``; MuJoCo's friction loss is a constraint, disabled;
+Pinocchio has neither): the file's 3–10 N m s/rad and its friction loss (dynamo's smooth
+``tanh``) on links of about 10 g make explicit RK4 at dt = 1e-3 diverge (|λ dt| far above
+RK4's 2.8), in either engine.
 
 Implementations (``impl``) and their ``variant``:
   dynamo       ``engine`` (straightforward autodiff), ``linearized``, ``jacobian`` (vmapped),
@@ -20,8 +31,12 @@ Implementations (``impl``) and their ``variant``:
                (the same sums as a few dense products: a program of fixed size);
   closed_form  the published M, C, G, jitted and vmapped; q̈ by the same unrolled Cholesky;
   mjx          ``mjx.forward`` (q̈) and ``mjx.step`` (the model's RK4) vmapped in ``lax.scan``;
-  mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only);
-  pinocchio    ``crba``, ``rnea``, ``aba`` called state by state from Python (float64).
+  mujoco       ``mujoco.rollout`` with 1 thread and with every core (float64 only; the model's
+               integrator set to RK4 and its timestep to ``dt``);
+  pinocchio    ``crba``, ``rnea``, ``aba`` called state by state from Python (float64,
+               ``state_by_state``, batch 1), and ``aba``/``rnea`` over the whole batch in C++
+               (``abaInParallel``/``rneaInParallel`` with a ``ModelPool``: variants
+               ``in_parallel_nthread1`` and ``in_parallel_nthread<cores>``, at each batch).
 
 Metrics (``value`` units in the name): ``mass_matrix_states_per_s``, ``bias_states_per_s``,
 ``coriolis_states_per_s``, ``forward_dynamics_states_per_s``, ``rollout_steps_per_s``
@@ -35,6 +50,7 @@ Every timed value is the best of repeated runs after one warm-up.
 
 from __future__ import annotations
 
+import copy
 import datetime
 import functools
 import os
@@ -51,7 +67,15 @@ __all__ = ["run", "to_markdown", "plot", "SYSTEMS", "IMPLS", "METRICS", "PIPELIN
            "REQUIRED_KEYS"]
 
 ARM_NAMES = tuple(f"arm{n}" for n in range(2, 13))
-SYSTEMS = ARM_NAMES + ("phantom", "carm")
+TREE_NAMES = ("panda", "allegro")
+#: the URDF of each tree system, under example-robot-data's ``robots`` folder
+TREE_URDFS = {"panda": "panda_description/urdf/panda.urdf",
+              "allegro": "allegro_hand_description/urdf/allegro_right_hand.urdf"}
+SYSTEMS = ARM_NAMES + ("phantom", "carm") + TREE_NAMES
+#: trees timed with their joint damping and friction loss zeroed, in every implementation: the
+#: Allegro file's 3–10 N m s/rad (and its friction loss, smoothed) on links of about 10 g make
+#: explicit RK4 at dt = 1e-3 unstable
+UNDAMPED = ("allegro",)
 IMPLS = ("dynamo", "closed_form", "mjx", "mujoco", "pinocchio")
 DTYPES = ("float32", "float64")
 METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per_s",
@@ -163,10 +187,82 @@ def _arm(name: str):
     return serial_arm.generate(int(name[3:]), seed=0)
 
 
+def _urdf_path(name: str) -> str:
+    """The example-robot-data URDF of a tree system (one-line InputError if not installed)."""
+    import importlib.metadata as md
+
+    try:
+        dist = md.distribution("example-robot-data")
+    except md.PackageNotFoundError:
+        raise InputError(f"system {name!r} needs the package example-robot-data "
+                         "(pip install example-robot-data)") from None
+    path = str(dist.locate_file(os.path.join("cmeel.prefix", "share", "example-robot-data", "robots",
+                                             TREE_URDFS[name])))
+    if not os.path.isfile(path):
+        raise InputError(f"system {name!r}: example-robot-data has no {TREE_URDFS[name]}")
+    return path
+
+
+@functools.lru_cache(maxsize=None)
+def _tree(name: str):
+    from dynamo import systems
+
+    return systems.from_urdf(_urdf_path(name), check_inertia=name != "allegro")
+
+
+def _bench_params(name, system):
+    """The parameters dynamo is timed at: the published ones (None), or those with the joint
+    damping and friction loss zeroed (:data:`UNDAMPED`)."""
+    if name not in UNDAMPED:
+        return None
+    return {k: (0.0 if k.endswith(("/damping", "/friction")) else v) for k, v in system.params.items()}
+
+
+@functools.lru_cache(maxsize=None)
+def _mujoco_model(name: str):
+    """``(MjModel, note)`` of a system for the MuJoCo and MJX baselines (None where it has no
+    MJCF): the arms and ``carm`` from their MJCF; a tree from its URDF as
+    :func:`dynamo._verify_file.mujoco_model` reads it (constraints and actuation disabled),
+    with ``balanceinertia="true"`` where MuJoCo refuses the file's inertias."""
+    import mujoco
+
+    if name in TREE_NAMES:
+        from dynamo import _verify_file
+
+        system = _tree(name)
+        try:
+            return _verify_file.mujoco_model(system), ""
+        except InputError as err:
+            if "balanceinertia" not in str(err):
+                raise
+        text = _verify_file.mujoco_urdf(system.chain.source[1]).replace('balanceinertia="false"',
+                                                                          'balanceinertia="true"')
+        m = mujoco.MjModel.from_xml_string(text)
+        m.opt.gravity[:] = [float(system.params[f"g{a}"]) for a in "xyz"]
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT) | int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+        return m, "balanceinertia"
+    mjcf = _model(name)[2]
+    return (None, "") if mjcf is None else (mujoco.MjModel.from_xml_string(mjcf), "")
+
+
+def _mujoco_order(m, name):
+    """``(qpos addresses, dof addresses)`` of dynamo's coordinates in MuJoCo's model (by joint
+    name for a tree; the identity otherwise)."""
+    import mujoco
+
+    if name not in TREE_NAMES:
+        return np.arange(m.nq), np.arange(m.nv)
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in _tree(name).q_names]
+    return np.array([m.jnt_qposadr[i] for i in ids]), np.array([m.jnt_dofadr[i] for i in ids])
+
+
 def _model(name: str):
     """``(fast model, System, MJCF text or None)``."""
     from dynamo import systems
 
+    if name in TREE_NAMES:
+        s = _tree(name)
+        return s, s, None
     if name in ARM_NAMES:
         arm = _arm(name)
         return arm, arm.system, arm.mjcf
@@ -254,6 +350,10 @@ def _rk4_rollout(qdd, n, steps, dt):
 def _dynamo_variants(name, model):
     from dynamo.systems.serial_arm import SerialArm
 
+    if name in TREE_NAMES:  # rigid trees: the tree algorithms and the Jacobian form (no engine)
+        return [("jacobian", "jacobian", "batch_first"), ("jacobian_batch_last", "jacobian", "batch_last"),
+                ("aba", "aba", "batch_first"), ("aba_batch_last", "aba", "batch_last"),
+                ("aba_sharded", "aba", "batch_first"), ("aba_batch_last_sharded", "aba", "batch_last")]
     if isinstance(model, SerialArm):
         return [("engine", "engine", "batch_first"), ("jacobian", "jacobian", "batch_first"),
                 ("jacobian_batch_last", "jacobian", "batch_last"), ("aba", "aba", "batch_first"),
@@ -287,12 +387,13 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
 
     from dynamo import forms
     from dynamo._compiled import compiled
+    from dynamo._core.fastdyn import UNROLL_MAX
     from dynamo._fast import rollout_program, sharded_forward_dynamics_program, sharded_rollout_program
     from dynamo._forms import PLAN_CACHE_ENV, trig_plan
 
     model, system, _ = _model(name)
     n_devices = len(jax.devices())
-    p_published = {k: jnp.asarray(v, dtype) for k, v in system.params.items()}
+    p_published = {k: jnp.asarray(v, dtype) for k, v in (_bench_params(name, system) or system.params).items()}
     for variant, form_name, layout in _dynamo_variants(name, model):
         if rec.variants and variant not in rec.variants:
             continue
@@ -317,7 +418,7 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         # the parameters (and the trigonometric coefficients) are an argument of each
         # program, as in the System methods: closed over, XLA would fold them in as
         # constants, which is not the program a user's call compiles (nor its speed)
-        data = dyn.prepare(None)
+        data = dyn.prepare(_bench_params(name, system))
         sharded = variant.endswith("_sharded")
         if sharded and n_devices == 1:
             if rec.variants:
@@ -364,6 +465,12 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             for pname, (fn, args, count) in pipelines.items():
                 if pname not in pipes or (not form.gives_mass_matrix and pname in ("mass_matrix", "bias")):
                     continue  # the articulated-body algorithm gives q̈ only
+                if (layout == "batch_last" and form_name != "aba" and system.n_dof > UNROLL_MAX
+                        and pname in ("forward_dynamics", "rollout")):
+                    # q̈ = M⁻¹(τ − b) by fastdyn.solve: unrolled up to UNROLL_MAX, LAPACK (one state) beyond
+                    rec.log(f"note: {name} {variant} {pname} skipped (n = {system.n_dof} > {UNROLL_MAX}: "
+                            "the batch-last solve is unrolled only up to that)")
+                    continue
                 args = (data,) + args
                 compiled_fn, tc = _compile(fn, *args)
                 t = _best(lambda: _block(compiled_fn(*args)), min_time)
@@ -373,6 +480,8 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         # gradient of a rollout loss with respect to every parameter
         if "grad" not in pipes or sharded or (quick and variant != "jacobian"):
             continue
+        if layout == "batch_last" and form_name != "aba" and system.n_dof > UNROLL_MAX:
+            continue  # (as above: no batch-last solve beyond UNROLL_MAX)
         q, qd = _states(system, grad_batch, dtype, seed=1)
         if layout == "batch_last":
             q, qd = q.T, qd.T
@@ -430,16 +539,26 @@ def _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_step
     import mujoco
     from mujoco import mjx
 
-    _, system, mjcf = _model(name)
-    if mjcf is None:
+    _, system, _ = _model(name)
+    m = _mujoco_model(name)[0]
+    if m is None:
         return
-    m = mujoco.MjModel.from_xml_string(mjcf)
+    m = copy.copy(m)
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    if name in UNDAMPED:
+        m.dof_damping[:] = 0.0
     mx = mjx.put_model(m)
     dx0 = mjx.put_data(m, mujoco.MjData(m))
+    qadr, dadr = _mujoco_order(m, name)
+
+    def place(q, qd):  # dynamo's coordinates into MuJoCo's, by joint name
+        qpos = jnp.broadcast_to(dx0.qpos, (q.shape[0],) + dx0.qpos.shape).at[:, qadr].set(q.astype(dx0.qpos.dtype))
+        qvel = jnp.zeros((q.shape[0],) + dx0.qvel.shape, dx0.qvel.dtype).at[:, dadr].set(qd.astype(dx0.qvel.dtype))
+        return jax.vmap(lambda a, b: dx0.replace(qpos=a, qvel=b))(qpos, qvel)
+
     for B in batches:
         q, qd = _states(system, B, dtype)
-        dxb = jax.vmap(lambda a, b: dx0.replace(qpos=a, qvel=b))(q.astype(dx0.qpos.dtype), qd.astype(dx0.qvel.dtype))
+        dxb = place(q, qd)
         fwd = lambda d: jax.vmap(mjx.forward, in_axes=(None, 0))(mx, d).qacc  # noqa: E731
         roll = lambda d: jax.lax.scan(  # noqa: E731
             lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(mx, d), None), d, None, length=steps)[0].qpos
@@ -456,7 +575,7 @@ def _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_step
     if "grad" not in pipes or quick:
         return
     q, qd = _states(system, grad_batch, dtype, seed=1)
-    dxb = jax.vmap(lambda a, b: dx0.replace(qpos=a, qvel=b))(q.astype(dx0.qpos.dtype), qd.astype(dx0.qvel.dtype))
+    dxb = place(q, qd)
 
     def loss(mass):
         mm = mx.replace(body_mass=mass)
@@ -476,24 +595,31 @@ def _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_step
     rec.add(name, "mjx", "rk4", real, grad_batch, "grad_rollout_peak_bytes", _peak_bytes(compiled), steps=grad_steps)
 
 
-def _bench_mujoco(rec, name, batches, steps, min_time):
+def _bench_mujoco(rec, name, batches, steps, dt, min_time):
     import mujoco
     from mujoco import rollout as mj_rollout
 
-    _, system, mjcf = _model(name)
-    if mjcf is None:
+    _, system, _ = _model(name)
+    m, note = _mujoco_model(name)
+    if m is None:
         return
-    m = mujoco.MjModel.from_xml_string(mjcf)
+    m = copy.copy(m)
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    m.opt.timestep = dt
+    if name in UNDAMPED:
+        m.dof_damping[:] = 0.0
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     d = mujoco.MjData(m)
     nstate = mujoco.mj_stateSize(m, spec)
     cores = os.cpu_count() or 1
+    qadr, dadr = _mujoco_order(m, name)
+    extra = dict(model_note=note) if note else {}
     for B in batches:
         q, qd = (np.asarray(x, float) for x in _states(system, B, "float64"))
         x0 = np.zeros((B, nstate))
         for k in range(B):
-            d.qpos[:], d.qvel[:] = q[k], qd[k]
+            d.qpos[:], d.qvel[:] = m.qpos0, 0.0
+            d.qpos[qadr], d.qvel[dadr] = q[k], qd[k]
             mujoco.mj_getState(m, d, x0[k], spec)
         for threads in sorted({1, cores}):
             datas = [mujoco.MjData(m) for _ in range(threads)]
@@ -501,16 +627,20 @@ def _bench_mujoco(rec, name, batches, steps, min_time):
                 call = lambda: r.rollout(m, datas, x0, nstep=steps)  # noqa: E731
                 t = _best(call, min_time)
             rec.add(name, "mujoco", f"rollout_nthread{threads}", "float64", B, "rollout_steps_per_s",
-                    B * steps / t, nthread=threads)
+                    B * steps / t, nthread=threads, **extra)
 
 
-def _bench_pinocchio(rec, name, n_states, min_time, pipes):
+def _bench_pinocchio(rec, name, n_states, min_time, pipes, batches=()):
     import pinocchio as pin
 
     _, system, mjcf = _model(name)
-    if mjcf is None:
+    if name in TREE_NAMES:
+        from dynamo import _verify_file
+
+        model = _verify_file.pinocchio_model(system)  # Pinocchio reads the same URDF
+    elif mjcf is None:
         return
-    if name in ARM_NAMES:
+    elif name in ARM_NAMES:
         model = _arm(name).pinocchio_model()
     else:
         import tempfile
@@ -524,8 +654,21 @@ def _bench_pinocchio(rec, name, n_states, min_time, pipes):
             model = pin.buildModelFromMJCF(path)
         model.gravity.linear = np.asarray(mujoco.MjModel.from_xml_string(mjcf).opt.gravity)
     data = model.createData()
-    q, qd = (np.asarray(x, float) for x in _states(system, n_states, "float64"))
-    tau = np.zeros(system.n_dof)
+    if name in TREE_NAMES:  # dynamo's coordinates in Pinocchio's, by joint name
+        ids = [model.getJointId(j) for j in system.q_names]
+        qadr = np.array([model.joints[i].idx_q for i in ids])
+        vadr = np.array([model.joints[i].idx_v for i in ids])
+    else:
+        qadr = vadr = np.arange(system.n_dof)
+
+    def states(count):
+        a, b = (np.asarray(x, float) for x in _states(system, count, "float64"))
+        q, qd = np.zeros((count, model.nq)), np.zeros((count, model.nv))
+        q[:, qadr], qd[:, vadr] = a, b
+        return q, qd
+
+    q, qd = states(n_states)
+    tau = np.zeros(model.nv)
     calls = {
         "mass_matrix": lambda k: pin.crba(model, data, q[k]),
         "bias": lambda k: pin.rnea(model, data, q[k], qd[k], tau),
@@ -542,6 +685,23 @@ def _bench_pinocchio(rec, name, n_states, min_time, pipes):
         t = _best(loop, min_time)
         rec.add(name, "pinocchio", "state_by_state", "float64", 1, f"{pname}_states_per_s", n_states / t,
                 states=n_states)
+    # the whole batch in one call, looped over in C++ (OpenMP threads over a pool of datas)
+    parallel = {"forward_dynamics": getattr(pin, "abaInParallel", None), "bias": getattr(pin, "rneaInParallel", None)}
+    if not any(parallel.values()) or not hasattr(pin, "ModelPool"):
+        return
+    cores = os.cpu_count() or 1
+    pool = pin.ModelPool(model, cores)
+    for B in batches:
+        qb, qdb = (np.asfortranarray(x.T) for x in states(B))
+        zeros = np.zeros((model.nv, B), order="F")
+        out = np.zeros((model.nv, B), order="F")
+        for pname, f in parallel.items():
+            if pname not in pipes or f is None:
+                continue
+            for threads in sorted({1, cores}):
+                t = _best(lambda: f(threads, pool, qb, qdb, zeros, out), min_time)
+                rec.add(name, "pinocchio", f"in_parallel_nthread{threads}", "float64", B, f"{pname}_states_per_s",
+                        B / t, nthread=threads)
 
 
 def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[str] = IMPLS,
@@ -559,6 +719,9 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
     import jax
 
     systems = _check_list(systems, SYSTEMS, "system")
+    for name in systems:
+        if name in TREE_NAMES:
+            _urdf_path(name)  # a one-line error before any work if example-robot-data is missing
     impls = _check_list(impls, IMPLS, "impl")
     dtypes = _check_list(dtypes, DTYPES, "dtype")
     pipes = set(_check_list(pipelines, PIPELINES, "pipeline"))
@@ -601,9 +764,9 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
                     _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_steps, pipes, quick)
         with jax.enable_x64(True):
             if "mujoco" in available and "rollout" in pipes:
-                _bench_mujoco(rec, name, batches, steps, min_time)
+                _bench_mujoco(rec, name, batches, steps, dt, min_time)
             if "pinocchio" in available:
-                _bench_pinocchio(rec, name, pinocchio_states, min_time, pipes)
+                _bench_pinocchio(rec, name, pinocchio_states, min_time, pipes, batches)
     return rec.records
 
 
@@ -651,8 +814,10 @@ def to_markdown(records: List[dict]) -> str:
             best = (min if lower_better else max)(mine, key=lambda r: r["value"])
             cells = []
             for impl in baselines:
-                cand = by_key.get((device, system, dtype, batch, metric, impl)) or \
-                    (by_key.get((device, system, "float64", 1, metric, impl)) if impl == "pinocchio" else None)
+                cand = by_key.get((device, system, dtype, batch, metric, impl))
+                if not cand and impl in ("mujoco", "pinocchio"):  # float64 only: the same batch, else
+                    cand = by_key.get((device, system, "float64", batch, metric, impl)) or \
+                        (by_key.get((device, system, "float64", 1, metric, impl)) if impl == "pinocchio" else None)
                 if not cand:
                     cells.append("")
                     continue
@@ -663,7 +828,9 @@ def to_markdown(records: List[dict]) -> str:
                          + " | ".join(cells) + " |")
         lines.append("")
     lines.append("Ratios: throughputs dynamo/baseline, times and bytes baseline/dynamo — above 1 dynamo is "
-                 "ahead. MuJoCo C: the faster of 1 thread and all cores; Pinocchio: state by state.\n")
+                 "ahead. MuJoCo C: the faster of 1 thread and all cores; Pinocchio: the faster of its C++ batch loop "
+                 "(abaInParallel/rneaInParallel, 1 thread or all cores) at the same batch, else state by state "
+                 "from Python. Both run in float64: a float32 row is set against their float64 figure.\n")
     return "\n".join(lines)
 
 
@@ -734,7 +901,9 @@ def main(args) -> int:
     if args.min_time is not None:
         kw["min_time"] = args.min_time
     # validate everything before any work
-    _check_list(kw.get("systems", ("arm6",)), SYSTEMS, "system")
+    for name in _check_list(kw.get("systems", ("arm6",)), SYSTEMS, "system"):
+        if name in TREE_NAMES:
+            _urdf_path(name)
     _check_list(kw.get("impls", IMPLS), IMPLS, "impl")
     _check_list(kw.get("dtypes", ("float64",)), DTYPES, "dtype")
     _check_list(kw.get("pipelines", PIPELINES), PIPELINES, "pipeline")
