@@ -620,8 +620,8 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
       physical_steps, prior_weight: of :func:`dynamo.identify.physically_consistent_fit`.
       share_threshold: a base parameter is "excited" when it carries at least this fraction
         of some joint's RMS torque (for the error metrics).
-      min_speed: fit only the equations of joints moving at least this fast (rad/s or m/s) at
-        that sample: near zero speed real friction (stiction, a soft constraint such as
+      min_speed: fit only the equations of joints moving at least this fast (rad/s or m/s; one
+        number or one per joint) at that sample: near zero speed real friction (stiction, a soft constraint such as
         MuJoCo's) is not the smooth model's ``tanh(q̇/v_f)``. Validation uses every sample.
 
     Raises:
@@ -664,7 +664,11 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
                          f"{pre['report']['trimmed_each_end']}..), too few for {p_fit} parameters: need at least "
                          f"{need} (10 equations per parameter)")
     Y_all = regressor_rows(system, pre["q"][train], pre["qd"][train], pre["qdd"][train])
-    rows = np.abs(pre["qd"][train]).reshape(-1) >= min_speed
+    try:
+        speed = np.broadcast_to(np.asarray(min_speed, float), (n,))
+    except ValueError:
+        raise InputError(f"min_speed must be one number or {n} (one per joint), got {min_speed!r}") from None
+    rows = (np.abs(pre["qd"][train]) >= speed[None, :]).reshape(-1)
     Y, tau = Y_all[rows], pre["tau"][train].reshape(-1)[rows]
     tau_fit = tau - Y[:, ~mask] @ prior[~mask]
     base = structural_base(system, fit, seed=seed)
@@ -674,8 +678,9 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
     norms = np.linalg.norm(YI, axis=0)
     if np.any(norms == 0):
         zero = [base.base_names[i] for i in np.flatnonzero(norms == 0)]
+        why = " or slower than min_speed" if np.any(speed > 0) else ""
         raise InputError(f"{where} does not excite base parameter(s) {', '.join(zero[:6])} at all (zero regressor "
-                         "columns: a joint that never moves?); move those joints, or fit fewer terms")
+                         f"columns: a joint that never moves{why}?); move those joints, or fit fewer terms")
     Ys = YI / norms
     s = np.linalg.svd(Ys, compute_uv=False)
     if s[-1] < rank_tolerance * s[0]:
@@ -723,7 +728,7 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
         "heldout_torque_rel_rmse_base": _rel_rmse(hq["tau_raw"], pred_base, q_names),
         "training_torque_rel_rmse": _rel_rmse(pre["tau_raw"][train], train_pred, q_names),
         "residual_std_per_joint": {j: float(v) for j, v in zip(q_names, np.sqrt(sigma2))},
-        "standard_error_inflation": float(inflation), "fitted_equations": int(rows.sum()), "min_speed": float(min_speed),
+        "standard_error_inflation": float(inflation), "fitted_equations": int(rows.sum()), "min_speed": speed.tolist(),
         "unidentifiable": list(base.unidentifiable),
         "preprocessing": pre["report"], "physical_fit": info,
     }
@@ -766,16 +771,27 @@ def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
     b = Q.T @ (tau * sw)
     params0 = dict(system.params)
     params0.update({nm: float(v) for nm, v in zip(spec.names, pi0[:p_spec])})
-    theta_spec = np.asarray(spec.physical_inverse(params0))
-    theta0 = jnp.asarray(np.concatenate([theta_spec, pi0[p_spec:]]))
-    program = _physical_program(system, tuple(bool(x) for x in mask), int(steps), float(prior_weight))
-    _, pi, history = program(jnp.asarray(R), jnp.asarray(b), jnp.asarray(prior), theta0)
+    run, to_pi = _physical_program(system, tuple(bool(x) for x in mask), int(steps), float(prior_weight))
+    rel = lambda pi: float(np.linalg.norm(R @ pi - b) / max(np.linalg.norm(b), 1e-300))  # noqa: E731
+    # two starts: the WLS estimate made realizable, and the file's values; the better one is run
+    starts = []
+    for values in (params0, dict(system.params)):
+        th = np.concatenate([np.asarray(spec.physical_inverse(values)),
+                             pi0[p_spec:] if values is params0 else np.zeros(len(pi0) - p_spec)])
+        pi_start = np.asarray(to_pi(jnp.asarray(th), jnp.asarray(prior)))
+        starts.append((rel(pi_start) if np.all(np.isfinite(pi_start)) else np.inf, th, pi_start))
+    start_rel, theta0, pi_start = min(starts, key=lambda x: x[0])
+    _, pi, history = run(jnp.asarray(R), jnp.asarray(b), jnp.asarray(prior), jnp.asarray(theta0))
     pi = np.asarray(pi)
+    fit_rel = rel(pi) if np.all(np.isfinite(pi)) else np.inf
+    info = {"steps": int(steps), "final_objective": float(np.asarray(history)[-1]),
+            "start": "WLS estimate" if theta0 is starts[0][1] else "file values", "start_residual_rel": start_rel}
+    if not fit_rel <= start_rel:  # Adam diverged (a badly excited log): keep the start
+        pi, fit_rel = pi_start, start_rel
+        info["warning"] = "the physically consistent fit did not improve on its start; params are its start"
     ls = np.linalg.lstsq(R, b, rcond=None)[0]
-    fit_rel = float(np.linalg.norm(R @ pi - b) / max(np.linalg.norm(b), 1e-300))
-    ls_rel = float(np.linalg.norm(R @ ls - b) / max(np.linalg.norm(b), 1e-300))
-    return pi, {"steps": int(steps), "final_objective": float(np.asarray(history)[-1]),
-                "weighted_residual_rel": fit_rel, "unconstrained_weighted_residual_rel": ls_rel}
+    info.update(weighted_residual_rel=fit_rel, unconstrained_weighted_residual_rel=rel(ls))
+    return pi, info
 
 
 @functools.lru_cache(maxsize=16)
@@ -800,7 +816,10 @@ def _physical_program(system, mask, steps, prior_weight):
         return physically_consistent_fit(R, b, to_params, theta0, prior=fixed, prior_weight=prior_weight,
                                          steps=steps, learning_rate=schedule)
 
-    return jax.jit(run)
+    def to_pi(theta, fixed):
+        return jnp.where(m, jnp.concatenate([spec.physical(theta[:p_spec], frozen), theta[p_spec:]]), fixed)
+
+    return jax.jit(run), jax.jit(to_pi)
 
 
 # ---------------------------------------------------------------------------------------

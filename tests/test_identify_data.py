@@ -57,7 +57,8 @@ def mujoco_log(urdf_text, coeffs, q0, omega, joint, duration=DURATION, rate=RATE
     h = 1.0 / (rate * substeps)
     m.opt.timestep = h
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
-    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT | mujoco.mjtDisableBit.mjDSBL_CONTACT
+    m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_LIMIT | mujoco.mjtDisableBit.mjDSBL_CONTACT
+                           | mujoco.mjtDisableBit.mjDSBL_EQUALITY)  # a URDF <mimic>: independent joints, as dynamo
     m_ff = mujoco.MjModel.from_xml_string(urdf_for_mujoco(urdf_text))
     m_ff.dof_armature[:], m_ff.dof_damping[:] = joint["armature"], joint["damping"]
     d_ff = mujoco.MjData(m_ff)
