@@ -773,11 +773,15 @@ def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
     params0.update({nm: float(v) for nm, v in zip(spec.names, pi0[:p_spec])})
     run, to_pi = _physical_program(system, tuple(bool(x) for x in mask), int(steps), float(prior_weight))
     rel = lambda pi: float(np.linalg.norm(R @ pi - b) / max(np.linalg.norm(b), 1e-300))  # noqa: E731
-    # two starts: the WLS estimate made realizable, and the file's values; the better one is run
+    # three starts: the WLS estimate made realizable, the file's values, the file's inertials
+    # with the WLS joint terms and offsets; the best one is run
+    mixed = dict(system.params)
+    mixed.update({nm: float(v) for nm, v in zip(spec.names, pi0[:p_spec])
+                  if nm.rsplit("/", 1)[-1] in _JOINT_TERM})
     starts = []
-    for values in (params0, dict(system.params)):
+    for k, values in enumerate((params0, dict(system.params), mixed)):
         th = np.concatenate([np.asarray(spec.physical_inverse(values)),
-                             pi0[p_spec:] if values is params0 else np.zeros(len(pi0) - p_spec)])
+                             np.zeros(len(pi0) - p_spec) if k == 1 else pi0[p_spec:]])
         pi_start = np.asarray(to_pi(jnp.asarray(th), jnp.asarray(prior)))
         starts.append((rel(pi_start) if np.all(np.isfinite(pi_start)) else np.inf, th, pi_start))
     start_rel, theta0, pi_start = min(starts, key=lambda x: x[0])
@@ -785,7 +789,8 @@ def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
     pi = np.asarray(pi)
     fit_rel = rel(pi) if np.all(np.isfinite(pi)) else np.inf
     info = {"steps": int(steps), "final_objective": float(np.asarray(history)[-1]),
-            "start": "WLS estimate" if theta0 is starts[0][1] else "file values", "start_residual_rel": start_rel}
+            "start": ("WLS estimate", "file values", "file inertials, WLS joint terms")[
+                [x[1] is theta0 for x in starts].index(True)], "start_residual_rel": start_rel}
     if not fit_rel <= start_rel:  # Adam diverged (a badly excited log): keep the start
         pi, fit_rel = pi_start, start_rel
         info["warning"] = "the physically consistent fit did not improve on its start; params are its start"
