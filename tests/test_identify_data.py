@@ -175,36 +175,49 @@ def test_physically_consistent_params(result, ur5):
     assert np.all(np.isfinite(np.asarray(qdd)))
 
 
-def test_base_count_equals_pinocchio_rank(result, ur5):
-    """n_base_params = the numeric rank of Pinocchio's joint-torque regressor stacked over
-    random states, with the joint terms fitted (armature q̈_j, viscous q̇_j, Coulomb
-    tanh(q̇_j/v_f), offset 1 on joint j) as extra columns; and the inertial part alone."""
-    model = pin.buildModelFromUrdf(robot_path("ur5"))
+def _pinocchio_ranks(path, vf, states=200):
+    """``(rank of Pinocchio's regressor, rank with the joint-term columns)`` stacked over
+    random states."""
+    model = pin.buildModelFromUrdf(path)
     data = model.createData()
     rng = np.random.default_rng(0)
     blocks, joints = [], []
-    vf = ur5.chain.friction_velocity
-    for _ in range(200):
+    for _ in range(states):
         q = rng.uniform(-np.pi, np.pi, model.nq)
         v, a = rng.normal(size=model.nv), rng.normal(size=model.nv)
-        Y = np.asarray(pin.computeJointTorqueRegressor(model, data, q, v, a))
-        blocks.append(Y)
+        blocks.append(np.asarray(pin.computeJointTorqueRegressor(model, data, q, v, a)))
         joints.append(np.concatenate([np.diag(a), np.diag(v), np.diag(np.tanh(v / vf)), np.eye(model.nv)], axis=1))
-    Yp = np.concatenate(blocks)
-    J = np.concatenate(joints)
+    Yp, J = np.concatenate(blocks), np.concatenate(joints)
+    return _rank(Yp), _rank(np.concatenate([Yp, J], axis=1))
 
-    def rank(A):
-        A = A[:, np.linalg.norm(A, axis=0) > 0]
-        s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
-        return int(np.sum(s > 1e-9 * s[0]))
 
-    assert result.metrics["n_base_params"] == rank(np.concatenate([Yp, J], axis=1))
+def _rank(A):
+    A = A[:, np.linalg.norm(A, axis=0) > 0]
+    s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
+    return int(np.sum(s > 1e-9 * s[0]))
+
+
+def test_base_count_equals_pinocchio_rank(result, ur5):
+    """n_base_params = the numeric rank of Pinocchio's joint-torque regressor stacked over
+    random states, with the joint terms fitted (armature q̈_j, viscous q̇_j, Coulomb
+    tanh(q̇_j/v_f), offset 1 on joint j) as extra columns; and the inertial part alone
+    (UR5: 36 inertial, 58 with the 24 joint terms)."""
+    inertial_rank, full_rank = _pinocchio_ranks(robot_path("ur5"), ur5.chain.friction_velocity)
+    assert result.metrics["n_base_params"] == full_rank
     names = ur5.identification.names
     cols = [k for k, nm in enumerate(names) if nm.rsplit("/", 1)[1] not in ("armature", "damping", "friction")]
     rng = np.random.default_rng(1)
     q = np.asarray(ur5.sample_q(jax.random.PRNGKey(1), (200,)))
     Y = identify_data.regressor_rows(ur5, q, rng.normal(size=(200, 6)), rng.normal(size=(200, 6)))[:, :len(names)]
-    assert identify.base_parameters(Y[:, cols], [names[k] for k in cols]).rank == rank(Yp)
+    assert identify.base_parameters(Y[:, cols], [names[k] for k in cols]).rank == inertial_rank
+
+
+def test_base_count_equals_pinocchio_rank_panda():
+    """The same count on the Panda (7 revolute and 2 prismatic joints): 52 inertial, 86 in all."""
+    panda = identify_data.load_robot(robot_path("panda"))
+    inertial_rank, full_rank = _pinocchio_ranks(robot_path("panda"), panda.chain.friction_velocity)
+    assert identify_data.structural_base(panda, identify.FIT_TERMS).rank == full_rank
+    assert identify_data.structural_base(panda, ("inertial",)).rank == inertial_rank
 
 
 def test_report_folder_and_identified_urdf(result, ur5, tmp_path):
