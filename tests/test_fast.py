@@ -247,3 +247,17 @@ def test_bad_input_is_one_line(arm6):
         fast.dynamics(arm6, jnp.zeros((4, 6)), jnp.zeros((4, 6)), layout="batch_last")
     with pytest.raises(errors.InputError, match="steps must be a positive integer"):
         fast.rollout(arm6, jnp.zeros(6), jnp.zeros(6), dt=1e-3, steps=0)
+
+
+def test_solve_past_the_unrolled_size_takes_trailing_batch_axes():
+    """n > UNROLL_MAX goes to LAPACK Cholesky, also for a batch-last stack (n, n, B)."""
+    from dynamo._core.fastdyn import UNROLL_MAX, solve
+
+    n = UNROLL_MAX + 2
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(3, n, n))
+    M = A @ np.swapaxes(A, 1, 2) + n * np.eye(n)
+    r = rng.normal(size=(3, n))
+    ref = np.linalg.solve(M, r[..., None])[..., 0]
+    assert _rel(solve(jnp.moveaxis(jnp.asarray(M), 0, -1), jnp.asarray(r).T).T, ref) <= 1e-13
+    assert _rel(solve(jnp.asarray(M[0]), jnp.asarray(r[0])), ref[0]) <= 1e-13

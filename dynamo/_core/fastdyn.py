@@ -84,13 +84,18 @@ def cholesky_solve(M: Array, r: Array) -> Array:
 def solve(M: Array, r: Array) -> Array:
     """``M⁻¹ r``: :func:`cholesky_solve` for ``n <= UNROLL_MAX``, else LAPACK Cholesky.
 
-    Shapes as :func:`cholesky_solve`; the LAPACK branch takes one state only.
+    Shapes as :func:`cholesky_solve` (trailing batch axes too: the LAPACK branch moves them
+    to the front for a batched factorization and back).
     """
     if M.shape[0] <= UNROLL_MAX:
         return cholesky_solve(M, r)
     from jax.scipy.linalg import cho_factor, cho_solve
 
-    return cho_solve(cho_factor(M, lower=True), r)
+    if M.ndim == 2:
+        return cho_solve(cho_factor(M, lower=True), r)
+    Mb, rb = jnp.moveaxis(M, (0, 1), (-2, -1)), jnp.moveaxis(r, 0, -1)[..., None]
+    x = cho_solve(cho_factor(Mb, lower=True), rb)
+    return jnp.moveaxis(x[..., 0], -1, 0)
 
 
 def lagrangian_dynamics(L: Callable, q: Array, qd: Array, params: Any):
