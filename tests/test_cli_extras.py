@@ -39,7 +39,7 @@ def test_require_names_the_extra(monkeypatch):
     with pytest.raises(DynamoError, match=r"^plots need matplotlib: pip install 'dynamo\[plot\]'$"):
         pyplot()
     with pytest.raises(DynamoError, match=r"^MJX baselines need mujoco: pip install 'dynamo\[mjx\]' \(or skip\)$"):
-        _missing(monkeypatch, "mujoco")
+        _missing(monkeypatch, "mujoco", "mujoco.mjx")  # (an earlier test may have imported mujoco.mjx)
         require("mujoco.mjx", "mjx", alternative="skip")
 
 

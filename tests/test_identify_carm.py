@@ -237,7 +237,8 @@ def test_mujoco_engine_needs_an_mjcf_export(tmp_path):
            "excitation": {"q_low": [0.0] * 3, "q_high": [1.0] * 3},
            "tracking": {"kp": [1.0] * 3, "kd": [0.1] * 3, "engine": "mujoco"},
            "noise": {"torque_levels": [0.0]}}
-    with pytest.raises(errors.ConfigError, match="'tracking.engine' = 'mujoco' needs an MJCF export"):
+    with pytest.raises(errors.ConfigError, match="'tracking.engine' = 'mujoco' needs an MJCF export with one joint "
+                                                 "per coordinate and no constraints; 'phantom' exports 5 joints"):
         experiment.prepare(raw, "x.toml")
     raw["tracking"]["engine"] = "bullet"
     with pytest.raises(errors.ConfigError, match="must be one of"):

@@ -158,9 +158,15 @@ def prepare(raw: dict, path: str) -> dict:
         except DynamoError as err:
             raise ConfigError(f"{path}: {err}") from None
         try:
-            _mjcf.rigid_body_model_of(system)
+            model = _mjcf.rigid_body_model_of(system)
         except DynamoError as err:
             raise ConfigError(f"{path}: 'tracking.engine' = 'mujoco' needs an MJCF export: {err}") from None
+        joints = [b["joint"]["name"] for b in model["bodies"] if b.get("joint")]
+        if model.get("equalities") or tuple(joints) != tuple(system.q_names):
+            raise ConfigError(f"{path}: 'tracking.engine' = 'mujoco' needs an MJCF export with one joint per "
+                              f"coordinate and no constraints; {system.name!r} exports {len(joints)} joints "
+                              f"({', '.join(joints)}) and {len(model.get('equalities') or ())} equality constraint(s) "
+                              "(a closed linkage)")
     return {"config": cfg, "system": system}
 
 
