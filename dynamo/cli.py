@@ -143,7 +143,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "write bench.json (records), bench.md (ratios) and plots.")
     b.add_argument("--quick", action="store_true", help="tiny batches and short runs (< 2 min on a CPU)")
     b.add_argument("--systems", default=None, help="comma-separated: arm2..arm12, arm6 (the reference MJCF), "
-                                                    "phantom, carm (default: arm6,phantom,carm)")
+                                                    "phantom, carm, and the URDF robots panda, allegro (from the "
+                                                    "example-robot-data package) (default: arm6,phantom,carm)")
     b.add_argument("--impls", default=None, help="comma-separated subset of dynamo,closed_form,mjx,mujoco,pinocchio")
     b.add_argument("--pipelines", default=None, help="comma-separated subset of mass_matrix,bias,coriolis,"
                                                       "forward_dynamics,rollout,grad (default: all)")
