@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine, trigpoly
+from dynamo._core.optim import minimize
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo._core.sharding import Devices, shard_batched
 from dynamo._forms import Engine, FormData, Trigonometric, trig_plan
@@ -387,15 +388,7 @@ def physically_consistent_fit(
             return fit
         return fit + prior_weight * jnp.mean(((pi - prior) / prior_scale) ** 2)
 
-    opt = optax.adam(learning_rate)
-
-    def step(carry, _):
-        theta, state = carry
-        value, grad = jax.value_and_grad(objective)(theta)
-        updates, state = opt.update(grad, state, theta)
-        return (optax.apply_updates(theta, updates), state), value
-
-    (theta, _), history = jax.lax.scan(step, (theta0, opt.init(theta0)), None, length=steps)
+    theta, history = minimize(objective, theta0, optax.adam(learning_rate), steps)
     return theta, to_params(theta), history
 
 

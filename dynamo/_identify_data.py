@@ -49,6 +49,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from dynamo._core.optim import minimize
 from dynamo.errors import InputError
 
 __all__ = ["FIT_TERMS", "read_log", "from_log", "LogIdentification", "excite", "write_trajectory_csv",
@@ -950,16 +951,7 @@ def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: 
     free0 = jax.random.normal(key, (2, n, K - 1)) * jnp.asarray(scale_cols)[None, :, None]
     opt = optax.adam(0.05)
 
-    @jax.jit
-    def run(free):
-        def step(carry, _):
-            f, st = carry
-            v, g = jax.value_and_grad(log_cond)(f)
-            u, st = opt.update(g, st, f)
-            return (optax.apply_updates(f, u), st), v
-
-        (f, _), hist = jax.lax.scan(step, (free, opt.init(free)), None, length=steps)
-        return f, hist
+    run = jax.jit(lambda free: minimize(log_cond, free, opt, steps))
 
     cols_np = np.asarray(cols)
 

@@ -16,8 +16,8 @@ import os
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip("mujoco")
-pin = pytest.importorskip("pinocchio")
+import mujoco  # noqa: E402  (test dependencies: a missing one fails, never skips)
+import pinocchio as pin  # noqa: E402  (test dependencies: a missing one fails, never skips)
 
 import jax  # noqa: E402
 

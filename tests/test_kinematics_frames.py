@@ -26,8 +26,8 @@ from dynamo.errors import InputError
 from dynamo.systems import _kinematics as K
 from dynamo.systems import carm_kinematics, phantom, serial_arm
 
-pin = pytest.importorskip("pinocchio")
-mujoco = pytest.importorskip("mujoco")
+import pinocchio as pin  # noqa: E402  (test dependencies: a missing one fails, never skips)
+import mujoco  # noqa: E402  (test dependencies: a missing one fails, never skips)
 
 ROBOTS = {
     "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),

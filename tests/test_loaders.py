@@ -29,8 +29,8 @@ from dynamo import errors, fast, systems
 
 from _trees import random_tree_mjcf, robot_path, urdf_for_mujoco
 
-mujoco = pytest.importorskip("mujoco")
-pin = pytest.importorskip("pinocchio")
+import mujoco  # noqa: E402  (test dependencies: a missing one fails, never skips)
+import pinocchio as pin  # noqa: E402  (test dependencies: a missing one fails, never skips)
 
 TOL = 1e-10
 B = 3  # states per check

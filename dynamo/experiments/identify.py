@@ -54,6 +54,7 @@ import numpy as np
 
 from dynamo import _identify as ident
 from dynamo._core import engine
+from dynamo._core.optim import minimize
 from dynamo._core.validation import param_items
 from dynamo import fast
 from dynamo._forms import Trigonometric
@@ -200,16 +201,7 @@ def _excitation(system, cfg, key, base, params):
         s = np.linalg.svd(Y / np.linalg.norm(Y, axis=0), compute_uv=False)
         return s[0] / s[-1]
 
-    @jax.jit
-    def run(coeffs):
-        def step(carry, _):
-            c, s = carry
-            v, g = jax.value_and_grad(log_cond)(c)
-            u, s = opt.update(g, s, c)
-            return (optax.apply_updates(c, u), s), v
-
-        (c, _), hist = jax.lax.scan(step, (coeffs, opt.init(coeffs)), None, length=ex["optimize_steps"])
-        return c, hist
+    run = jax.jit(lambda coeffs: minimize(log_cond, coeffs, opt, ex["optimize_steps"]))
 
     # Shrink the random start until it is inside the box, so both ends are feasible.
     coeffs0 = _into_box(coeffs0, q_mid, half, omega, t_grid)
