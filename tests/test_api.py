@@ -128,7 +128,11 @@ def test_system_methods_equal_the_eager_engine_and_take_any_batch(cart):
 
 def test_repeat_calls_and_new_parameters_compile_nothing(cart, compiles):
     q, qd, u = _rng_states(2, (4,), seed=1)
-    cart.forward_dynamics(q, qd, u)
+    # Warm up at parameters no process has seen: the trigonometric coefficients at CART may
+    # come from the shared plan cache (DYNAMO_PLAN_CACHE), and then this process has not yet
+    # compiled the program that computes them at new parameters.
+    unseen = dict(CART, mp=float(np.random.default_rng().uniform(0.6, 0.9)))
+    cart.forward_dynamics(q, qd, u, params=unseen)
     cart.mass_matrix(q[0])
     dynamo.mass_matrix(_cart_pole, q[0], qd[0], CART)
     with compiles:
