@@ -184,8 +184,11 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
     (``"auto"``: :func:`dynamo.forms.auto`) and returns the final state.
 
     Args:
-      model, form, layout: see the module docstring.
-      q0, qd0: initial state, ``(n,)``, ``(B, n)`` (batch_first) or ``(n, B)`` (batch_last).
+      model: a system (see the module docstring).
+      form: a form name or object of :mod:`dynamo.forms` (see the module docstring).
+      layout: ``"batch_first"`` or ``"batch_last"`` (see the module docstring).
+      q0: initial state, ``(n,)``, ``(B, n)`` (batch_first) or ``(n, B)`` (batch_last).
+      qd0: initial velocities, the shape of ``q0``.
       params: parameter dict (traceable: ``jax.grad`` of a loss on the result works).
       unroll_stages: write the four RK4 stages out instead of scanning over them.
       save: also return every state.

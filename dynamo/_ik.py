@@ -126,10 +126,12 @@ def make_ik_solver(
 
     Args:
       fk: single-state forward kinematics ``q (n,) -> (4, 4)``, jax-traceable.
-      lower, upper: ``(n,)`` joint limits (finite).
+      lower: ``(n,)`` lower joint limits (finite).
+      upper: ``(n,)`` upper joint limits (finite).
       length_scale: ℓ of the residual (length unit of ``fk``): 1 rad of rotation error
         weighs like ℓ of position error.
-      position_tol, orientation_tol: success thresholds (length unit, rad).
+      position_tol: success threshold on the position error (length unit of ``fk``).
+      orientation_tol: success threshold on the rotation error (rad).
       damping: initial λ.
       periodic: ``(n,)`` bools, joints to wrap instead of clamp; default: joints whose
         range is ≥ 2π (minus 1e-9).

@@ -201,9 +201,11 @@ def simulate(
     Args:
       system: a :class:`~dynamo.systems.System` (a user's own: ``dynamo.System(L,
         q_names=(...), params={...})``), or a ``SerialArm`` (a rigid chain read from MJCF).
-      q0, qd0: ``(n,)`` or ``(B, n)`` initial state; with ``layout="batch_last"``
+      q0: ``(n,)`` or ``(B, n)`` initial state; with ``layout="batch_last"``
         ``(n,)`` or ``(n, B)``.
-      dt: step, s. steps: number of RK4 steps (a multiple of ``save_every``).
+      qd0: initial velocities, the shape of ``q0``.
+      dt: step, s.
+      steps: number of RK4 steps (a multiple of ``save_every``).
       params: parameter dict (default: the system's published values). With
         ``batch_params=True`` every value has a leading batch axis ``(P,)`` and the rollout
         is vmapped over it — together with a state batch, ``B`` must equal ``P``.

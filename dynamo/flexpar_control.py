@@ -297,12 +297,14 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
     """Closed-loop CT rollouts, vmapped over conditions (batch B).
 
     Args:
-      omega_o: (B,) or scalar ω_o (rad/s). integral: (B,) or scalar bool (Table 3.1 column).
+      omega_o: (B,) or scalar ω_o (rad/s).
+      integral: (B,) or scalar bool (Table 3.1 column).
       model_error: (B,) or scalar relative error of the model's mass/inertia, spring and
         damping parameters (0 = CT-1; the thesis uses 0.1 for CT-2, CT-3).
       variant: "correct" (Lagrangian) or "thesis" (the thesis's generalized forces, FP-1/2),
         used for both plant and model.
-      t_stop: s (the thesis gives none; chosen). dt: step (published 1.5e-4 s).
+      t_stop: s (the thesis gives none; chosen).
+      dt: step (published 1.5e-4 s).
       params: plant parameters (default the published ones).
       singularity_threshold: a rollout whose singularity margin falls below it stops there
         (state frozen) and is reported.

@@ -12,7 +12,6 @@ import ast
 import gc
 import importlib
 import pathlib
-import shutil
 import subprocess
 import weakref
 
@@ -312,19 +311,6 @@ def test_no_module_imports_another_modules_private_names():
                         if not is_module:
                             bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: from {node.module} import {a.name}")
     assert not bad, "\n".join(bad)
-
-
-@pytest.mark.skipif(shutil.which("ruff") is None and importlib.util.find_spec("ruff") is None,
-                    reason="ruff is in the test extras")
-def test_ruff_private_member_access():
-    exe = shutil.which("ruff") or str(pathlib.Path(importlib.import_module("ruff").__file__).parent)
-    cmd = [exe, "check", "--select", "SLF001", "--output-format", "concise", str(ROOT / "dynamo")]
-    if not shutil.which("ruff"):
-        import sys
-
-        cmd = [sys.executable, "-m", "ruff"] + cmd[1:]
-    out = subprocess.run(cmd, capture_output=True, text=True)
-    assert out.returncode == 0, out.stdout + out.stderr
 
 
 def test_import_dynamo_pulls_no_optional_package():

@@ -53,7 +53,13 @@ def constrained_forward_dynamics(
     """Accelerations and multipliers ``(q̈ (n,), λ (k,))`` of the constrained system.
 
     Args:
-      L, q, qd, u, params, force, input_map: as in :func:`dynamo.forward_dynamics`.
+      L: the Lagrangian ``L(q, qd, params)``, as in :func:`dynamo.forward_dynamics`.
+      q: ``(n,)`` generalized coordinates.
+      qd: ``(n,)`` generalized velocities.
+      u: ``(m,)`` inputs (with ``input_map``) or ``(n,)`` generalized forces.
+      params: the parameter pytree ``L`` reads.
+      force: optional non-conservative generalized force, as in :func:`dynamo.forward_dynamics`.
+      input_map: optional input map, as in :func:`dynamo.forward_dynamics`.
       phi: ``(q (n,), params) -> (k,)`` holonomic constraints, zero on the motion.
       baumgarte: stabilisation frequency ω (1/s) of ``φ̈ + 2ω φ̇ + ω² φ = 0``; 0 gives the
         unstabilised index-1 form ``A q̈ = −Ȧ q̇``.

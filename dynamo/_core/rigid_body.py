@@ -39,8 +39,10 @@ def rigid_body_energies(
 
     Args:
       pose: ``q ↦ (R (3, 3), p (3,))``, the body frame in the world frame.
-      q, qd: ``(n,)`` generalized coordinates and velocities.
-      mass: kg. com: ``(3,)`` centre of mass in the body frame, m.
+      q: ``(n,)`` generalized coordinates.
+      qd: ``(n,)`` generalized velocities.
+      mass: kg.
+      com: ``(3,)`` centre of mass in the body frame, m.
       inertia: ``(3, 3)`` inertia tensor about the body-frame origin, body axes, kg·m².
       gravity_vector: ``(3,)`` gravitational acceleration in the world frame, m/s².
     """

@@ -137,7 +137,8 @@ class SerialArm:
     """A serial chain of hinge joints (numpy structure) and its :class:`System`.
 
     Attributes:
-      name: model name. mjcf: the MJCF text MuJoCo compiled (for MuJoCo/MJX/Pinocchio).
+      name: model name.
+      mjcf: the MJCF text MuJoCo compiled (for MuJoCo/MJX/Pinocchio).
       pos ``(n, 3)`` m, rot ``(n, 3, 3)``: body frame in the parent frame at q = 0.
       axis ``(n, 3)`` unit hinge axes, jpos ``(n, 3)`` m points on them (body axes).
       system: the :class:`System` (Lagrangian from :func:`frames` and
