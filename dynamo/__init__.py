@@ -12,6 +12,9 @@ Coriolis matrix, the gravity vector, forward and inverse dynamics, energy and ro
 A robot's file: ``dynamo.systems.from_urdf("robot.urdf")`` (or ``from_mjcf``); back to MJCF
 with ``dynamo.export_mjcf(system, "robot.xml", params=None)``.
 
+The exact closed form of a rigid robot's M, C and G (SymPy, LaTeX, C99):
+``dynamo.closed_form(system, symbolic=False)`` (``dynamo closed-form`` on the command line).
+
 A user's robot: ``dynamo.System(L, q_names=("x", "theta"), params={...})``; its methods
 (``mass_matrix``, ``bias``, ``gravity``, ``coriolis_matrix``, ``forward_dynamics``,
 ``inverse_dynamics``, ``energy``) take one state ``(n,)`` or a batch ``(..., n)`` and run
@@ -24,6 +27,7 @@ of robots), ``dynamo.sharding``, ``dynamo.errors``.
 """
 
 from dynamo import errors, fast, forms, identify, kinematics, sharding, systems, tune
+from dynamo._closed_form import ClosedForm, closed_form
 from dynamo._compiled import CompiledDynamics, compiled
 from dynamo._core.cached import (
     bias,
@@ -48,6 +52,8 @@ __version__ = "0.2.0"
 
 __all__ = [
     "bias",
+    "ClosedForm",
+    "closed_form",
     "CompiledDynamics",
     "compiled",
     "constrained_forward_dynamics",

@@ -7,6 +7,7 @@
     dynamo export-mjcf SYSTEM | --urdf ROBOT.urdf | --mjcf ROBOT.xml -o OUT.xml [--check]
     dynamo identify --robot ROBOT --data LOG --out DIR [--fit ...] [--cutoff-hz F] [--heldout 0.2] ...
     dynamo excite --robot ROBOT --out TRAJ.csv [--harmonics 5] [--base-frequency 0.1] [--qd-max ...]
+    dynamo closed-form SYSTEM | ROBOT.urdf [--latex | --sympy | --c] [--symbolic params|base] [-o FILE]
     dynamo bench [--quick] [--systems S,..] [--batches B,..] [--dtypes float32,float64] [--out DIR]
 """
 
@@ -29,6 +30,8 @@ EPILOG = """examples:
   dynamo export-mjcf --urdf robot.urdf -o robot.xml --check
   dynamo excite --robot robot.urdf --out traj.csv    an optimized excitation trajectory for your robot
   dynamo identify --robot robot.urdf --data log.csv --out runs/ident   identify it from a recorded log
+  dynamo closed-form phantom --latex --standalone -o phantom.tex   the exact M, C, G as an appendix
+  dynamo closed-form carm --c -o carm.c                            ... as C99 (mass_matrix, bias, gravity)
   dynamo bench --quick           a < 2 min benchmark (JSON records, markdown table, plot)
 """
 
@@ -136,6 +139,28 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--grid", type=int, default=200, help="points per period where the condition number is computed")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--derivatives", action="store_true", help="also write qd_<joint>, qdd_<joint> columns")
+
+    c = sub.add_parser("closed-form", help="the exact closed form of M, C and G as LaTeX, SymPy or C code",
+                       description="Write SYSTEM's (a registered name or a URDF/MJCF file) mass matrix, Christoffel "
+                                   "matrix and gravity vector, entry by entry, as trigonometric polynomials in the "
+                                   "joint angles (polynomials in prismatic coordinates), from its trigonometric "
+                                   "plan: --latex (an appendix; --standalone: a document pdflatex compiles), --sympy "
+                                   "(a Python script building SymPy matrices) or --c (a self-contained C99 file: "
+                                   "mass_matrix, bias = C qd + G, gravity; numeric coefficients). To standard output, "
+                                   "or -o FILE (written atomically). Coefficients numeric at the system's parameters, "
+                                   "or with --symbolic affine in its identification parameters (params) or base "
+                                   "parameters (base).")
+    c.add_argument("system", metavar="SYSTEM", help="a registered system name or a URDF/MJCF path")
+    what = c.add_mutually_exclusive_group()
+    what.add_argument("--latex", action="store_const", dest="format", const="latex", help="LaTeX (the default)")
+    what.add_argument("--sympy", action="store_const", dest="format", const="sympy", help="a SymPy script")
+    what.add_argument("--c", action="store_const", dest="format", const="c", help="C99 code (numeric coefficients)")
+    c.add_argument("--symbolic", default=None, choices=("params", "base"),
+                   help="coefficients affine in the identification parameters or the base parameters")
+    c.add_argument("--standalone", action="store_true", help="--latex: a complete document")
+    c.add_argument("--no-shorthand", action="store_true", help="--latex: cos(θ3 + θ4) instead of C_{34}")
+    c.add_argument("--digits", type=int, default=15, help="--latex: significant digits (default: 15)")
+    c.add_argument("-o", "--out", default=None, metavar="FILE", help="file to write (default: standard output)")
 
     b = sub.add_parser("bench", help="benchmark dynamics and rollouts against MJX, MuJoCo, Pinocchio",
                        description="Measure M, bias, C, forward dynamics, RK4 rollouts, gradients and "
@@ -311,6 +336,31 @@ def _excite(args) -> int:
     return 0
 
 
+def _closed_form(args) -> int:
+    from dynamo import _closed_form
+
+    fmt = args.format or "latex"
+    if fmt == "c" and args.symbolic:
+        raise DynamoError("--c writes numeric coefficients (at the system's parameters); drop --symbolic")
+    if fmt != "latex" and (args.standalone or args.no_shorthand or args.digits != 15):
+        raise DynamoError("--standalone, --no-shorthand and --digits apply to --latex only")
+    if not 1 <= args.digits <= 17:
+        raise DynamoError(f"--digits must be between 1 and 17, got {args.digits}")
+    cf = _closed_form.closed_form(args.system, symbolic=args.symbolic or False)
+    if fmt == "latex":
+        text = cf.latex(standalone=args.standalone, shorthand=not args.no_shorthand, digits=args.digits)
+    else:
+        text = cf.c_code() if fmt == "c" else cf.sympy_code()
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    _closed_form.write_text(args.out, text)
+    counts = cf.n_terms
+    print(f"closed form of {cf.name}: {counts['mass_matrix']} terms in M, {counts['coriolis_matrix']} in C, "
+          f"{counts['gravity']} in G ({cf.n_plan_terms} plan terms); {fmt}: {args.out}", file=sys.stderr)
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     from dynamo._runtime import configure_xla_cpu, one_cpu_device_per_core
 
@@ -318,7 +368,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     # before any computation (dynamo/_runtime.py); benchmarks measure XLA's default threading
     configure_xla_cpu(threading=args.command != "bench")
-    if args.command in ("run", "verify", "identify", "excite"):  # not bench: it measures the plan's cost
+    if args.command in ("run", "verify", "identify", "excite", "closed-form"):  # not bench: it measures the plan's cost
         from dynamo import _fast
 
         os.environ.setdefault(_fast.PLAN_CACHE_ENV, _fast.default_plan_cache())
@@ -330,7 +380,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         return {"verify": _verify, "run": _run, "systems": _systems,
                 "export-mjcf": _export_mjcf, "bench": _bench, "identify": _identify,
-                "excite": _excite}[args.command](args)
+                "excite": _excite, "closed-form": _closed_form}[args.command](args)
     except DynamoError as err:
         print(f"dynamo {args.command}: error: {err}", file=sys.stderr)
         return 2
