@@ -51,6 +51,7 @@ nav:
   - Your robot: robots.md
   - Systems: systems.md
   - Identification: identification.md
+  - Closed forms: closed_forms.md
   - Tuning: tuning.md
   - Inverse kinematics: inverse_kinematics.md
   - Devices: devices.md

@@ -324,7 +324,7 @@ def _parsed_entries(cf, shorthand: bool):
 
 
 @pytest.mark.parametrize("key,mode,shorthand", [("phantom", False, True), ("phantom", "params", False),
-                                                ("rpr", False, True)])
+                                                ("rpr", False, True), ("rpr", "base", True)])
 def test_latex_read_back_equals_the_engine(forms_of, refs, key, mode, shorthand):
     system, q, qd, Mr, Cr, Gr, _ = refs[key]
     cf = forms_of[key, mode]
@@ -388,7 +388,11 @@ def test_cli_outputs_and_atomic_file(tmp_path, capsys, rpr, forms_of):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rpr.c", "rpr.urdf"]  # no temporary left
 
 
-def test_import_dynamo_does_not_import_sympy():
-    code = "import sys, dynamo; print('sympy' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+def test_a_float32_process_without_sympy_imported_gets_the_same_c_file(forms_of):
+    """``import dynamo`` imports no SymPy, and the C file needs none; a process with JAX's
+    float32 default gets the float64 closed form (closed_form enables x64 for the call)."""
+    code = ("import sys, jax, dynamo; assert 'sympy' not in sys.modules and not jax.config.jax_enable_x64; "
+            "sys.stdout.write(dynamo.closed_form('phantom').c_code()); assert 'sympy' not in sys.modules")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout == forms_of["phantom", False].c_code()
