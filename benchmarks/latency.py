@@ -3,7 +3,8 @@ floor measured in the same run (a trivial jitted function called the same way).
 
     python benchmarks/latency.py [OUT_DIR]
 
-For each System method (PHANToM, C-arm, the 6-DOF arm read from its MJCF file) and each
+For each System method (PHANToM, C-arm, the 6-DOF arm read from its MJCF file, the UR5 and
+the Panda read from the URDF files of ``example-robot-data``) and each
 engine function on a user's Lagrangian (the README's cart-pole), at one float64 state:
 3 warm-up calls, then the median of 15 timed calls (each blocks on its result). Also the
 first call of a registered robot in a fresh process with the plan cache warm (the second
@@ -87,8 +88,19 @@ def main(argv=None) -> int:
                         seconds=_median_call(lambda: dynamo.forward_dynamics(cart_pole, q2, qd2, q2, p))))
 
     arm6 = serial_arm.from_mjcf(os.path.join(HERE, "models", "arm6.xml"), name="arm6").system
-    for label, s in (("phantom", dynamo.systems.load("phantom")), ("carm", dynamo.systems.load("carm")),
-                     ("arm6 (MJCF file)", arm6)):
+    robots = [("phantom", dynamo.systems.load("phantom")), ("carm", dynamo.systems.load("carm")),
+              ("arm6 (MJCF file)", arm6)]
+    try:  # URDF robots of example-robot-data, read by dynamo.systems.from_urdf (a RigidTree System)
+        import importlib.metadata
+
+        root = importlib.metadata.distribution("example-robot-data").locate_file(
+            "cmeel.prefix/share/example-robot-data/robots")
+        for label, rel in (("UR5 (URDF file)", "ur_description/urdf/ur5_robot.urdf"),
+                           ("Panda (URDF file)", "panda_description/urdf/panda.urdf")):
+            robots.append((label, dynamo.systems.from_urdf(str(root / rel))))
+    except importlib.metadata.PackageNotFoundError:
+        print("note: example-robot-data is not installed: no URDF robots", file=sys.stderr)
+    for label, s in robots:
         rng = np.random.default_rng(0)
         q, qd, u = (rng.uniform(-0.5, 0.5, s.n_dof) for _ in range(3))
         calls = {"mass_matrix": (q,), "bias": (q, qd), "gravity": (q,), "coriolis_matrix": (q, qd),

@@ -21,7 +21,6 @@ model's published values and can be traced (``jax.grad`` through :func:`rollout`
 
 from __future__ import annotations
 
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +30,7 @@ from dynamo._compiled import LAYOUTS, batched, compiled, evaluate, state_arrays
 from dynamo._core.integrators import explicit_rk_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import is_concrete_tree
+from dynamo._core.memo import per_model, weak
 from dynamo._forms import PLAN_CACHE_ENV, FORM_NAMES, Form, default_plan_cache, resolve, system_of, trig_plan
 from dynamo.errors import InputError
 
@@ -85,16 +85,19 @@ def inverse_dynamics_function(model, params=None, *, form="auto", dtype=None):
     return tau
 
 
-@functools.lru_cache(maxsize=64)
+@per_model(16)
 def sharded_forward_dynamics_program(model, form: Form, layout: str):
     """q̈ of batch-first ``(B, n)`` stacks as ``(data, q, qd, u) -> q̈`` (what
     ``shard_batched`` splits), one object per configuration so that its compilation is
-    reused."""
+    reused; kept per model, referring to it weakly."""
+    get = weak(model)
+
     def fn(data, q, qd, u):
-        one = lambda a, b, c: form.forward_dynamics(model, data, a, b, c)  # noqa: E731
+        m = get()
+        one = lambda a, b, c: form.forward_dynamics(m, data, a, b, c)  # noqa: E731
         if layout == "batch_last":
-            return batched(one, form, model, layout, 2)(q.T, qd.T, u.T).T
-        return batched(one, form, model, layout, 2)(q, qd, u)
+            return batched(one, form, m, layout, 2)(q.T, qd.T, u.T).T
+        return batched(one, form, m, layout, 2)(q, qd, u)
 
     return fn
 
@@ -159,14 +162,16 @@ def rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: b
     return run
 
 
-@functools.lru_cache(maxsize=64)
+@per_model(16)
 def sharded_rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: bool, save: bool):
     """The rollout as a function of a batch-first ``x0 (B, 2n)`` whose outputs all lead with
     the batch axis (what :func:`~dynamo._core.sharding.shard_batched` splits and gathers);
-    one object per configuration, so that its compilation is reused."""
-    run = rollout_program(model, form, layout, steps, unroll_stages, save, 2)
+    one object per configuration, so that its compilation is reused; kept per model,
+    referring to it weakly."""
+    get = weak(model)
 
     def fn(data, x0, dt):
+        run = rollout_program(get(), form, layout, steps, unroll_stages, save, 2)
         if layout == "batch_last":
             xT, xs = run(data, x0.T, dt)
             return xT.T, (None if xs is None else jnp.transpose(xs, (2, 0, 1)))

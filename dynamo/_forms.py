@@ -24,11 +24,8 @@ System).
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import os
-import threading
-import weakref
 from typing import ClassVar, NamedTuple, Optional, Tuple, Union
 
 import jax
@@ -36,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine, fastdyn, trigpoly
+from dynamo._core.memo import per_model
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo.errors import InputError
 from dynamo.systems import System
@@ -257,42 +255,7 @@ def _plan_cache_dir() -> Optional[str]:
     return os.environ.get(PLAN_CACHE_ENV) or None
 
 
-class _PerModel:
-    """A memo of ``fn(model, *key)`` held per model in a ``WeakKeyDictionary`` (a user's
-    model is let go when the user drops it), at most ``per_model`` keys each (LRU).
-    ``cache_clear()`` empties it (as ``functools.lru_cache``'s)."""
-
-    def __init__(self, fn, per_model: int = 64):
-        self._fn, self._per_model = fn, per_model
-        self._memo: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-        self._lock = threading.RLock()
-        self.__doc__, self.__name__, self.__wrapped__ = fn.__doc__, fn.__name__, fn
-
-    def __call__(self, model, *key):
-        with self._lock:
-            table = self._memo.get(model)
-            if table is None:
-                table = self._memo[model] = collections.OrderedDict()
-            if key in table:
-                table.move_to_end(key)
-                return table[key]
-        value = self._fn(model, *key)  # outside the lock: may take seconds (a plan)
-        with self._lock:
-            table[key] = value
-            while len(table) > self._per_model:
-                table.popitem(last=False)
-        return value
-
-    def cache_clear(self) -> None:
-        with self._lock:
-            self._memo.clear()
-
-
-def _per_model(per_model: int = 64):
-    return lambda fn: _PerModel(fn, per_model)
-
-
-@_per_model(1)
+@per_model(1)
 def _published_key(model) -> str:
     """:func:`dynamo._core.trigpoly.plan_key` of the model's Lagrangian at its published
     parameters (the plan's and the published coefficients' files), traced once per model
@@ -301,7 +264,7 @@ def _published_key(model) -> str:
     return trigpoly.plan_key(s.lagrangian, s.n_dof, dict(s.params))
 
 
-@_per_model(1)
+@per_model(1)
 def trig_plan(model) -> trigpoly.TrigPlan:
     """The trigonometric forms' static structure for ``model`` (found and checked once, at
     the published parameters and perturbed ones; ``InputError`` where the form does not
@@ -318,7 +281,7 @@ def trig_plan(model) -> trigpoly.TrigPlan:
                              key=key)
 
 
-@_per_model(64)
+@per_model(64)
 def _concrete_coefficients(model, dtype_name: str, items: tuple):
     s = system_of(model)
     # sampled in float64 where JAX has it (float32 results then lose nothing to the fit)
@@ -403,7 +366,7 @@ AUTO_TRIG_TRACED_MAX_SAMPLES = trigpoly.max_grid_samples(4)
 AUTO_TRIG_COMPACT_ABOVE_TERMS = 64
 
 
-@_per_model(1)
+@per_model(1)
 def _lagrangian_choice(model) -> Tuple[Form, str]:
     n = system_of(model).n_dof
     if trigpoly.max_grid_samples(n) > AUTO_TRIG_MAX_SAMPLES:

@@ -20,7 +20,6 @@ Pieces (pure functions; batch with vmap):
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Mapping, NamedTuple, Optional, Sequence, Tuple
 
 import jax
@@ -28,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine, trigpoly
+from dynamo._core.memo import per_model, weak
 from dynamo._core.optim import minimize
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo._core.sharding import Devices, shard_batched
@@ -93,7 +93,7 @@ def true_pi(system: System, params: Optional[Mapping] = None) -> Array:
     return _spec(system).from_params(system.check_params(params))
 
 
-@functools.lru_cache(maxsize=32)
+@per_model(32)
 def _coefficient_map(system: System, items) -> Tuple[np.ndarray, np.ndarray]:
     """``(c0 (T,), K (T, p))``: the trigonometric coefficients as the affine function of π
     they are, ``c(π) = c0 + K π``, at the other parameters ``items`` (concrete, sorted
@@ -152,9 +152,10 @@ def torque_offset(system: System, q, qd, qdd, params: Optional[Mapping] = None) 
     return _tau_of_pi(system, params, q, qd, qdd)(jnp.zeros(p, jnp.result_type(q)))
 
 
-@functools.lru_cache(maxsize=32)
+@per_model(1)
 def _batched_regressor(system: System):
-    return jax.vmap(lambda a, b, c, p: regressor(system, a, b, c, p), in_axes=(0, 0, 0, None))
+    model = weak(system)
+    return jax.vmap(lambda a, b, c, p: regressor(model(), a, b, c, p), in_axes=(0, 0, 0, None))
 
 
 def stacked_regressor(system: System, q, qd, qdd, params=None, devices: Devices = None) -> Array:

@@ -49,6 +49,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from dynamo._core.memo import per_model, weak
 from dynamo._core.optim import minimize
 from dynamo.errors import InputError
 
@@ -136,13 +137,14 @@ def _columns(system, fit):
     return names, np.array(mask), prior
 
 
-@functools.lru_cache(maxsize=16)
+@per_model(1)
 def _regressor_program(system):
     import jax
 
     from dynamo._identify import stacked_regressor
 
-    return jax.jit(lambda q, qd, qdd: stacked_regressor(system, q, qd, qdd))
+    model = weak(system)
+    return jax.jit(lambda q, qd, qdd: stacked_regressor(model(), q, qd, qdd))
 
 
 def regressor_rows(system, q, qd, qdd) -> np.ndarray:
@@ -800,7 +802,7 @@ def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
     return pi, info
 
 
-@functools.lru_cache(maxsize=16)
+@per_model(16)
 def _physical_program(system, mask, steps, prior_weight):
     import jax
     import jax.numpy as jnp

@@ -12,6 +12,7 @@ import numpy as np
 from dynamo._compiled import batched
 from dynamo._core import engine
 from dynamo._core.extras import require
+from dynamo._core.memo import per_model, weak
 from dynamo._core.integrators import TABLEAUS, explicit_rk_step, rk4_step
 from dynamo._core.sharding import Devices, batch_mesh, shard_batched
 from dynamo._core.validation import as_array, is_concrete, is_concrete_tree
@@ -132,7 +133,6 @@ def _rollout_stack(model, policy, steps, save_every, method, form: Form, layout,
     return xs[..., :n], xs[..., n:], us
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
 def _rollout_batch(model, policy, steps, save_every, method, form, layout, unroll, params, coefficients,
                    policy_params, q0, qd0, t0, dt):
     # q0 arrives batch-first (B, n) in either layout (so that shard_batched can split it)
@@ -142,7 +142,6 @@ def _rollout_batch(model, policy, steps, save_every, method, form, layout, unrol
                           policy_params, q0, qd0, t0, dt)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6, 7))
 def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, coefficients,
              policy_params, q0, qd0, t0, dt):
     fn = functools.partial(_rollout_one, system, policy, steps, save_every, method, form)
@@ -153,20 +152,22 @@ def _rollout(system, policy, steps, save_every, method, form, batch_states, batc
     return fn(params, coefficients, policy_params, q0, qd0, t0, dt)
 
 
-@functools.lru_cache(maxsize=64)
+@per_model(64)
 def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params, layout="batch_first",
                 unroll=False):
-    """One function object per static configuration (so a sharded compile is reused)."""
+    """One function object per static configuration (so a sharded compile is reused), kept
+    per system and referring to it weakly."""
+    model = weak(system)
     if batch_states and not batch_params:
         def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
-            return _rollout_batch(system, policy, steps, save_every, method, form, layout, unroll,
+            return _rollout_batch(model(), policy, steps, save_every, method, form, layout, unroll,
                                   params, coefficients, policy_params, q0, qd0, t0, dt)
     else:
         def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
-            return _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params,
+            return _rollout(model(), policy, steps, save_every, method, form, batch_states, batch_params,
                             params, coefficients, policy_params, q0, qd0, t0, dt)
 
-    return fn
+    return jax.jit(fn)  # jitted here, not with the system as a static argument: JAX's caches would hold it
 
 
 def simulate(
@@ -400,15 +401,24 @@ def energy_drift(system: System, trajectory: Trajectory, params=None, batch_para
     return _energy_drift(system, trajectory.q.ndim == 3, batch_params, trajectory.q, trajectory.qd, params)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+@per_model(8)
+def _energy_drift_program(system, batch_states, batch_params):
+    model = weak(system)
+
+    def drift(q, qd, params):
+        L = model().lagrangian
+
+        def one(q, qd, p):  # (T, n): one rollout
+            E = jax.vmap(lambda a, b: engine.energy(L, a, b, p))(q, qd)
+            T = jax.vmap(lambda a, b: 0.5 * b @ engine.mass_matrix(L, a, b, p) @ b)(q, qd)
+            return jnp.abs(E - E[0]) / jnp.maximum(jnp.max(T), jnp.finfo(q.dtype).tiny)
+
+        if not batch_states:
+            return one(q, qd, params)
+        return jax.vmap(one, in_axes=(0, 0, 0 if batch_params else None))(q, qd, params)
+
+    return jax.jit(drift)
+
+
 def _energy_drift(system, batch_states, batch_params, q, qd, params):
-    L = system.lagrangian
-
-    def one(q, qd, p):  # (T, n): one rollout
-        E = jax.vmap(lambda a, b: engine.energy(L, a, b, p))(q, qd)
-        T = jax.vmap(lambda a, b: 0.5 * b @ engine.mass_matrix(L, a, b, p) @ b)(q, qd)
-        return jnp.abs(E - E[0]) / jnp.maximum(jnp.max(T), jnp.finfo(q.dtype).tiny)
-
-    if not batch_states:
-        return one(q, qd, params)
-    return jax.vmap(one, in_axes=(0, 0, 0 if batch_params else None))(q, qd, params)
+    return _energy_drift_program(system, batch_states, batch_params)(q, qd, params)

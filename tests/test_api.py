@@ -38,6 +38,14 @@ def _cart_pole(q, qd, p):
 
 CART = {"mc": 1.0, "mp": 0.3, "l": 0.7}
 
+_LINK = ('<link name="{0}"><inertial><origin xyz="0.1 0 0"/><mass value="{1}"/>'
+         '<inertia ixx="0.01" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+_TWO_LINK_URDF = ('<robot name="two_link"><link name="base"/>' + _LINK.format("a", 1.0) + _LINK.format("b", 0.5)
+                  + '<joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>'
+                  '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+                  '<joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.3 0 0"/>'
+                  '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint></robot>')
+
 
 class _Compiles:
     """Counts XLA backend compilations while active (JAX's monitoring events)."""
@@ -190,12 +198,15 @@ def test_caches_let_go_of_a_users_system():
         return dynamo.System(L, q_names=("a", "b"), params={"m": 2.0, "k": 3.0}), L
 
     q = np.array([0.1, 0.2])
-    s, _ = make()
+    s, L = make()
     s.forward_dynamics(q, q, q)  # auto: the trigonometric plan
-    ref = weakref.ref(s)
-    del s, _
+    traj = dynamo.simulate(s, q, q, dt=1e-3, steps=4)  # the rollout programs
+    dynamo.simulate(s, np.stack([q, q]), np.stack([q, q]), dt=1e-3, steps=4, form="engine")
+    dynamo.energy_drift(s, traj)
+    refs = [weakref.ref(s), weakref.ref(L)]
+    del s, L, traj
     gc.collect()
-    assert ref() is None
+    assert all(r() is None for r in refs)
     s, L = make()
     s.forward_dynamics(q, q, q, form="linearized")
     s.mass_matrix(q, form="engine")
@@ -204,6 +215,15 @@ def test_caches_let_go_of_a_users_system():
     del s, L
     gc.collect()
     assert all(r() is None for r in refs)
+    # a robot read from a file: the identification regressor's programs too
+    robot = systems.from_urdf(_TWO_LINK_URDF)
+    qs = np.array([[0.1, 0.2], [0.3, -0.4]])
+    dynamo.identify.stacked_regressor(robot, qs, qs, qs)
+    dynamo.simulate(robot, qs[0], qs[1], dt=1e-3, steps=4)
+    ref = weakref.ref(robot)
+    del robot
+    gc.collect()
+    assert ref() is None
 
 
 def test_engine_functions_give_one_line_errors():

@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dynamo._core.memo import per_model, weak
 from dynamo._core.validation import is_concrete_tree
 from dynamo.errors import InputError
 
@@ -134,13 +135,14 @@ def _table(L: Callable):
     return jax.vmap(lambda q, rates, p: jax.vmap(lambda v: L(q, v, p))(rates), in_axes=(0, None, None))
 
 
-@functools.lru_cache(maxsize=32)
+@per_model(4)
 def _compiled_table(L: Callable, n: int):
-    """:func:`_table` jitted once per Lagrangian and fed fixed chunks of points (the last one
-    padded), so that every use (periodicity test, grid, checks) reuses one compilation per
-    dtype; the rates are always ``n(n+1)/2 + 1`` of them."""
+    """:func:`_table` jitted once per Lagrangian (kept per L, referring to it weakly) and fed
+    fixed chunks of points (the last one padded), so that every use (periodicity test, grid,
+    checks) reuses one compilation per dtype; the rates are always ``n(n+1)/2 + 1`` of them."""
     size = min(_PERIODIC ** n, 1024)
-    fn = jax.jit(_table(L))
+    lagrangian = weak(L)
+    fn = jax.jit(lambda q, rates, params: _table(lagrangian())(q, rates, params))
 
     def table(q: np.ndarray, rates: np.ndarray, params) -> np.ndarray:
         dtype = _dtype(params)
@@ -420,17 +422,23 @@ def coefficients(tp: TrigPlan, L: Callable, params: Any) -> Array:
     if is_concrete_tree(params):
         dense = _interpolate(_sample(L, tp.n, grid, params), sizes, inverses, np)
         return jnp.asarray(dense[rows, cols], dtype)
-    return _traced_coefficients(tp, L, params)
+    return _traced_coefficients(L, tp)(params)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _traced_coefficients(tp: TrigPlan, L: Callable, params: Any) -> Array:
-    # jitted so that under grad/jvp outside jit the grid is not sampled op by op
-    grid, sizes, inverses = _grid(tp.periodic)
-    rows, cols = _gather_indices(tp)
-    dtype = _dtype(params)
-    table = _table(L)(jnp.asarray(grid, dtype), jnp.asarray(_rates(tp.n), dtype), params)
-    return _interpolate(_polarize(table, tp.n, jnp), sizes, inverses, jnp)[rows, cols]
+@per_model(4)
+def _traced_coefficients(L: Callable, tp: TrigPlan):
+    """``params -> coefficients``, jitted (so that under grad/jvp outside jit the grid is not
+    sampled op by op), kept per L and referring to it weakly."""
+    lagrangian = weak(L)
+
+    def run(params):
+        grid, sizes, inverses = _grid(tp.periodic)
+        rows, cols = _gather_indices(tp)
+        dtype = _dtype(params)
+        table = _table(lagrangian())(jnp.asarray(grid, dtype), jnp.asarray(_rates(tp.n), dtype), params)
+        return _interpolate(_polarize(table, tp.n, jnp), sizes, inverses, jnp)[rows, cols]
+
+    return jax.jit(run)
 
 
 # ---------------------------------------------------------------------------
