@@ -34,9 +34,7 @@ docs: install-test
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 notebooks: install-test
-	$(BIN)/jupytext --to ipynb notebooks/*.py
-	cd notebooks && for nb in *.ipynb; do ../$(BIN)/jupyter nbconvert --to notebook --execute --inplace \
-	    --ExecutePreprocessor.timeout=1800 "$$nb" || exit 1; done
+	$(BIN)/python tools/execute_notebooks.py
 
 clean:
 	rm -rf $(VENV) reports runs site .pytest_cache *.egg-info

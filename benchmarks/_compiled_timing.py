@@ -1,4 +1,5 @@
 """Shared by the XLA:CPU flag benchmarks: compile a function and time the compiled program."""
+
 import time
 
 

@@ -4,6 +4,7 @@ the published parameters (params=None) and with them given explicitly, float64:
 
     python benchmarks/call_overhead.py        # ~30 s
 """
+
 import time
 
 import jax
@@ -28,8 +29,13 @@ for name in ("phantom", "carm"):
     s = systems.load(name)
     q = jnp.full((s.n_dof,), 0.3)
     given = dict(s.params)
-    for label, call in (("dynamics", lambda p: fast.dynamics(s, q, q, p)),
-                        ("forward_dynamics", lambda p: fast.forward_dynamics(s, q, q, q, p)),
-                        ("inverse_dynamics", lambda p: fast.inverse_dynamics(s, q, q, q, p))):
-        print(f"| {name} | {label} | {per_call_ms(lambda: call(None)):.3f} ms | "
-              f"{per_call_ms(lambda: call(given)):.3f} ms |", flush=True)
+    for label, call in (
+        ("dynamics", lambda p: fast.dynamics(s, q, q, p)),
+        ("forward_dynamics", lambda p: fast.forward_dynamics(s, q, q, q, p)),
+        ("inverse_dynamics", lambda p: fast.inverse_dynamics(s, q, q, q, p)),
+    ):
+        print(
+            f"| {name} | {label} | {per_call_ms(lambda: call(None)):.3f} ms | "
+            f"{per_call_ms(lambda: call(given)):.3f} ms |",
+            flush=True,
+        )

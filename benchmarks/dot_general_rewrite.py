@@ -11,6 +11,7 @@ analysis per state (flops, bytes accessed), which shows how much more arithmetic
 program does than the closed form. Not used by the library. Run:
 XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type=-reduce python benchmarks/dot_general_rewrite.py [batch]
 """
+
 import math
 import sys
 import time
@@ -31,10 +32,10 @@ def _dot_as_mul_sum(lhs, rhs, dimension_numbers, preferred_element_type=None, **
     rf = [d for d in range(rhs.ndim) if d not in rc and d not in rb]
     L = jnp.transpose(lhs, list(lb) + lf + list(lc))
     R = jnp.transpose(rhs, list(rb) + rf + list(rc))
-    batch = L.shape[:len(lb)]
-    free_l = L.shape[len(lb):len(lb) + len(lf)]
-    free_r = R.shape[len(rb):len(rb) + len(rf)]
-    contracted = math.prod(L.shape[len(lb) + len(lf):])
+    batch = L.shape[: len(lb)]
+    free_l = L.shape[len(lb) : len(lb) + len(lf)]
+    free_r = R.shape[len(rb) : len(rb) + len(rf)]
+    contracted = math.prod(L.shape[len(lb) + len(lf) :])
     L = L.reshape(batch + free_l + (1,) * len(free_r) + (contracted,))
     R = R.reshape(batch + (1,) * len(free_l) + free_r + (contracted,))
     out = jnp.sum(L * R, axis=-1)  # dot_general's output order: batch, lhs free, rhs free
@@ -62,6 +63,7 @@ def without_dots(f):
         closed = jax.make_jaxpr(f)(*args)
         out = _eval(closed.jaxpr, closed.consts, *args)
         return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(jax.eval_shape(f, *args)), out)
+
     return g
 
 
@@ -72,18 +74,29 @@ def without_dots(f):
 # ---------------------------------------------------------------------------
 
 #: primitives applied elementwise (operands of one shape, or scalars)
-_ELEMENTWISE = frozenset("""
+_ELEMENTWISE = frozenset(
+    """
 abs acos acosh add add_any and asin asinh atan atan2 atanh cbrt ceil clamp convert_element_type cos cosh
 div eq erf erf_inv erfc exp exp2 expm1 floor ge gt integer_pow is_finite le lgamma log log1p logistic
 lt max min mul ne neg nextafter not or pow reduce_precision rem round rsqrt select_n sign sin sinh
 sqrt square stop_gradient sub tan tanh xor copy copy_p real imag conj
-""".split())
+""".split()
+)
 #: reductions over ``axes`` of the one-state shape (the trailing batch axis is never reduced)
 _REDUCTIONS = frozenset("reduce_sum reduce_max reduce_min reduce_prod reduce_and reduce_or argmax argmin".split())
 #: reductions along one ``axis`` / ``dimension``
 _AXIS_OPS = frozenset("cumsum cumprod cummax cummin cumlogsumexp".split())
-_CALLS = ("pjit", "jit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
-          "custom_vjp_call_jaxpr")
+_CALLS = (
+    "pjit",
+    "jit",
+    "closed_call",
+    "core_call",
+    "remat",
+    "checkpoint",
+    "custom_jvp_call",
+    "custom_vjp_call",
+    "custom_vjp_call_jaxpr",
+)
 
 
 class _B:
@@ -107,8 +120,9 @@ def _dot_general(lhs, rhs, dimension_numbers, preferred_element_type=None, size=
     """``dot_general`` on batch-last operands: the batch axis joins the batch dimensions."""
     (lc, rc), (lb, rb) = dimension_numbers
     L, R = _widen(lhs, size), _widen(rhs, size)
-    out = _dot_as_mul_sum(L, R, ((lc, rc), (tuple(lb) + (L.ndim - 1,), tuple(rb) + (R.ndim - 1,))),
-                          preferred_element_type)
+    out = _dot_as_mul_sum(
+        L, R, ((lc, rc), (tuple(lb) + (L.ndim - 1,), tuple(rb) + (R.ndim - 1,))), preferred_element_type
+    )
     return jnp.moveaxis(out, len(lb), -1)  # the batch comes out after the other batch dims
 
 
@@ -129,8 +143,10 @@ def _apply(eqn, invals, size):
     if name in _ELEMENTWISE:
         # operands may mix one shape and rank 0 (lax broadcasts scalars): widen all to the output's
         full = tuple(eqn.outvars[0].aval.shape) + (size,)
-        xs = [jnp.broadcast_to(v.x, full) if isinstance(v, _B) else jnp.broadcast_to(jnp.asarray(v)[..., None], full)
-              for v in invals]
+        xs = [
+            jnp.broadcast_to(v.x, full) if isinstance(v, _B) else jnp.broadcast_to(jnp.asarray(v)[..., None], full)
+            for v in invals
+        ]
         return [_B(prim.bind(*xs, **params))]
     (x, *rest) = invals
     if name == "broadcast_in_dim":
@@ -176,8 +192,10 @@ def _apply(eqn, invals, size):
             raise NotImplementedError("batch_last_map: pad with a batched padding value")
         params["padding_config"] = tuple(params["padding_config"]) + ((0, 0, 0),)
         return [_B(prim.bind(_widen(x, size), value, **params))]
-    raise NotImplementedError(f"batch_last_map: primitive {name!r} on a batched value is not supported; "
-                              "use jax.vmap(fn, in_axes=-1, out_axes=-1)")
+    raise NotImplementedError(
+        f"batch_last_map: primitive {name!r} on a batched value is not supported; "
+        "use jax.vmap(fn, in_axes=-1, out_axes=-1)"
+    )
 
 
 def _eval_batch_last(jaxpr, consts, args, size):
@@ -212,8 +230,10 @@ def batch_last_map(fn: Callable, batched: Sequence[bool]) -> Callable:
         if len(sizes) != 1:
             raise ValueError(f"batch_last_map: the batched arguments disagree on the batch size: {sorted(sizes)}")
         (size,) = sizes
-        one = [jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(jnp.shape(x)[:-1], jnp.result_type(x)), a)
-               if b else a for a, b in zip(args, batched)]
+        one = [
+            jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(jnp.shape(x)[:-1], jnp.result_type(x)), a) if b else a
+            for a, b in zip(args, batched)
+        ]
         # trace with the one-state shapes; unbatched arguments stay inputs of the jaxpr
         closed, out_shape = jax.make_jaxpr(fn, return_shape=True)(*one)
         flat = [(_B(leaf) if b else leaf) for a, b in zip(args, batched) for leaf in jax.tree_util.tree_leaves(a)]
@@ -235,16 +255,31 @@ def main(batch=1024):
     p = forms.FormData({k: jnp.asarray(v, jnp.float64) for k, v in model.params.items()})
     q, qd = _bench._states(system, batch, jnp.float64)
     closed_M, closed_bias = _bench._closed_form("phantom")
-    cases = [("M", lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, jnp.zeros_like(a))[0],
-              lambda a, b: closed_M(a, p.params)),
-             ("bias", lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, b)[1], lambda a, b: closed_bias(a, b, p.params)),
-             ("M+bias linearized", lambda a, b: forms.Linearized().mass_matrix_and_bias(model, p, a, b), None)]
+    cases = [
+        (
+            "M",
+            lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, jnp.zeros_like(a))[0],
+            lambda a, b: closed_M(a, p.params),
+        ),
+        (
+            "bias",
+            lambda a, b: forms.Engine().mass_matrix_and_bias(model, p, a, b)[1],
+            lambda a, b: closed_bias(a, b, p.params),
+        ),
+        ("M+bias linearized", lambda a, b: forms.Linearized().mass_matrix_and_bias(model, p, a, b), None),
+    ]
     for name, fn, closed in cases:
         ref = jax.jit(jax.vmap(fn))(q, qd)
-        variants = [("dot_general", jax.jit(jax.vmap(fn)), (q, qd), lambda y: y),
-                    ("multiply-sum", jax.jit(without_dots(jax.vmap(fn))), (q, qd), lambda y: y),
-                    ("batch-last", jax.jit(batch_last_map(fn, (True, True))), (q.T, qd.T),
-                     lambda y: jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y))]
+        variants = [
+            ("dot_general", jax.jit(jax.vmap(fn)), (q, qd), lambda y: y),
+            ("multiply-sum", jax.jit(without_dots(jax.vmap(fn))), (q, qd), lambda y: y),
+            (
+                "batch-last",
+                jax.jit(batch_last_map(fn, (True, True))),
+                (q.T, qd.T),
+                lambda y: jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, -1, 0), y),
+            ),
+        ]
         if closed is not None:
             variants.append(("closed form", jax.jit(jax.vmap(closed)), (q, qd), lambda y: y))
         for tag, f, args, back in variants:
@@ -252,8 +287,10 @@ def main(batch=1024):
             c = f.lower(*args).compile()
             tc = time.time() - t0
             out = back(c(*args))
-            err = max(float(jnp.max(jnp.abs(o - r)) / jnp.max(jnp.abs(r)))
-                      for o, r in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(ref)))
+            err = max(
+                float(jnp.max(jnp.abs(o - r)) / jnp.max(jnp.abs(r)))
+                for o, r in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(ref))
+            )
             best, t1 = 1e9, time.time()
             while time.time() - t1 < 1.5:
                 t = time.time()
@@ -261,9 +298,12 @@ def main(batch=1024):
                 best = min(best, time.time() - t)
             hlo = c.as_text()
             flops, nbytes = _per_state_cost(c, batch)
-            print(f"phantom {name:17} {tag:12}: {batch / best:.3g} states/s, compile {tc:.1f} s, "
-                  f"{flops:.3g} flops and {nbytes:.3g} bytes per state, fusions {hlo.count(' fusion(')}, "
-                  f"dots {hlo.count(' dot(')}, rel. diff {err:.1e}", flush=True)
+            print(
+                f"phantom {name:17} {tag:12}: {batch / best:.3g} states/s, compile {tc:.1f} s, "
+                f"{flops:.3g} flops and {nbytes:.3g} bytes per state, fusions {hlo.count(' fusion(')}, "
+                f"dots {hlo.count(' dot(')}, rel. diff {err:.1e}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -28,9 +28,11 @@ def loop_fusions(hlo: str) -> dict:
         if not m:
             continue
         lines = m.group(1).splitlines()
-        out[body] = dict(fusions=sum(" fusion(" in ln for ln in lines),
-                         custom_calls=sum("custom-call(" in ln for ln in lines),
-                         ops=len(lines))
+        out[body] = dict(
+            fusions=sum(" fusion(" in ln for ln in lines),
+            custom_calls=sum("custom-call(" in ln for ln in lines),
+            ops=len(lines),
+        )
     return out
 
 
@@ -55,8 +57,11 @@ def main(argv=None) -> int:
         model = serial_arm.from_mjcf(os.path.join(here, "models", "arm6.xml"), name="arm6")
         rng = np.random.default_rng(0)
         q, qd = (jnp.asarray(rng.uniform(-1, 1, (args.batch, 6)), args.dtype) for _ in range(2))
-        for variant, form, layout in (("aba", "aba", "batch_first"), ("aba_batch_last", "aba", "batch_last"),
-                                      ("jacobian_batch_last", "jacobian", "batch_last")):
+        for variant, form, layout in (
+            ("aba", "aba", "batch_first"),
+            ("aba_batch_last", "aba", "batch_last"),
+            ("jacobian_batch_last", "jacobian", "batch_last"),
+        ):
             p = compiled_dynamics(model, form, args.dtype).prepare()
             x0 = jnp.concatenate([q.T, qd.T], 0) if layout == "batch_last" else jnp.concatenate([q, qd], 1)
             roll = rollout_program(model, forms.get(form), layout, args.steps, False, False, 2)
@@ -67,8 +72,10 @@ def main(argv=None) -> int:
             hlo = compiled.as_text()
             with open(os.path.join(args.out, f"probe_{variant}_{args.dtype}.hlo.txt"), "w") as f:
                 f.write(hlo)
-            print(f"{variant:22s} {args.dtype} B={args.batch} compile {tc:.1f}s loop bodies {loop_fusions(hlo)}",
-                  flush=True)
+            print(
+                f"{variant:22s} {args.dtype} B={args.batch} compile {tc:.1f}s loop bodies {loop_fusions(hlo)}",
+                flush=True,
+            )
     return 0
 
 

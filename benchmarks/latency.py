@@ -74,67 +74,126 @@ def main(argv=None) -> int:
     def cart_pole(q, qd, p):
         x_, th = q
         xd, thd = qd
-        T = 0.5 * (p["mc"] + p["mp"]) * xd ** 2 + p["mp"] * p["l"] * xd * thd * jnp.cos(th) \
-            + 0.5 * p["mp"] * p["l"] ** 2 * thd ** 2
+        T = (
+            0.5 * (p["mc"] + p["mp"]) * xd**2
+            + p["mp"] * p["l"] * xd * thd * jnp.cos(th)
+            + 0.5 * p["mp"] * p["l"] ** 2 * thd**2
+        )
         return T + p["mp"] * 9.81 * p["l"] * jnp.cos(th)
 
     p = {"mc": 1.0, "mp": 0.3, "l": 0.7}
     q2, qd2 = np.array([0.1, 0.4]), np.array([0.2, -0.3])
     for fn in ("mass_matrix", "coriolis_matrix", "bias", "energy"):
         f = getattr(dynamo, fn)
-        records.append(dict(what="engine on a user L (cart-pole)", call=f"dynamo.{fn}(L, q, qd, p)",
-                            seconds=_median_call(lambda f=f: f(cart_pole, q2, qd2, p))))
-    records.append(dict(what="engine on a user L (cart-pole)", call="dynamo.forward_dynamics(L, q, qd, tau, p)",
-                        seconds=_median_call(lambda: dynamo.forward_dynamics(cart_pole, q2, qd2, q2, p))))
+        records.append(
+            dict(
+                what="engine on a user L (cart-pole)",
+                call=f"dynamo.{fn}(L, q, qd, p)",
+                seconds=_median_call(lambda f=f: f(cart_pole, q2, qd2, p)),
+            )
+        )
+    records.append(
+        dict(
+            what="engine on a user L (cart-pole)",
+            call="dynamo.forward_dynamics(L, q, qd, tau, p)",
+            seconds=_median_call(lambda: dynamo.forward_dynamics(cart_pole, q2, qd2, q2, p)),
+        )
+    )
 
     arm6 = serial_arm.from_mjcf(os.path.join(HERE, "models", "arm6.xml"), name="arm6").system
-    robots = [("phantom", dynamo.systems.load("phantom")), ("carm", dynamo.systems.load("carm")),
-              ("arm6 (MJCF file)", arm6)]
+    robots = [
+        ("phantom", dynamo.systems.load("phantom")),
+        ("carm", dynamo.systems.load("carm")),
+        ("arm6 (MJCF file)", arm6),
+    ]
     try:  # URDF robots of example-robot-data, read by dynamo.systems.from_urdf (a RigidTree System)
         import importlib.metadata
 
         root = importlib.metadata.distribution("example-robot-data").locate_file(
-            "cmeel.prefix/share/example-robot-data/robots")
-        for label, rel in (("UR5 (URDF file)", "ur_description/urdf/ur5_robot.urdf"),
-                           ("Panda (URDF file)", "panda_description/urdf/panda.urdf")):
+            "cmeel.prefix/share/example-robot-data/robots"
+        )
+        for label, rel in (
+            ("UR5 (URDF file)", "ur_description/urdf/ur5_robot.urdf"),
+            ("Panda (URDF file)", "panda_description/urdf/panda.urdf"),
+        ):
             robots.append((label, dynamo.systems.from_urdf(str(root / rel))))
     except importlib.metadata.PackageNotFoundError:
         print("note: example-robot-data is not installed: no URDF robots", file=sys.stderr)
     for label, s in robots:
         rng = np.random.default_rng(0)
         q, qd, u = (rng.uniform(-0.5, 0.5, s.n_dof) for _ in range(3))
-        calls = {"mass_matrix": (q,), "bias": (q, qd), "gravity": (q,), "coriolis_matrix": (q, qd),
-                 "forward_dynamics": (q, qd, u), "inverse_dynamics": (q, qd, u), "energy": (q, qd)}
+        calls = {
+            "mass_matrix": (q,),
+            "bias": (q, qd),
+            "gravity": (q,),
+            "coriolis_matrix": (q, qd),
+            "forward_dynamics": (q, qd, u),
+            "inverse_dynamics": (q, qd, u),
+            "energy": (q, qd),
+        }
         for method, args in calls.items():
             f = getattr(s, method)
             t = _median_call(lambda f=f, args=args: f(*args))
-            records.append(dict(what=f"System {label}", call=f"{method}{'(q)' if len(args) == 1 else '(...)'}",
-                                seconds=t))
+            records.append(
+                dict(what=f"System {label}", call=f"{method}{'(q)' if len(args) == 1 else '(...)'}", seconds=t)
+            )
         batch = [np.tile(a, (100, 1)) for a in (q, qd, u)]
         t = _median_call(lambda: s.forward_dynamics(*batch))
         records.append(dict(what=f"System {label}", call="forward_dynamics of (100, n)", seconds=t))
 
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, DYNAMO_PLAN_CACHE=cache, JAX_PLATFORMS="cpu",
-                   PYTHONPATH=os.path.dirname(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        env = dict(
+            os.environ,
+            DYNAMO_PLAN_CACHE=cache,
+            JAX_PLATFORMS="cpu",
+            PYTHONPATH=os.path.dirname(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        )
         for name in ("phantom", "carm"):
-            runs = [float(subprocess.run([sys.executable, "-c", FIRST_CALL.format(name=name)], env=env, check=True,
-                                         capture_output=True, text=True).stdout.split()[-1]) for _ in range(2)]
-            records.append(dict(what=f"System {name}", call="first forward_dynamics in a fresh process, cold plan cache",
-                                seconds=runs[0]))
-            records.append(dict(what=f"System {name}", call="first forward_dynamics in a fresh process, warm plan cache",
-                                seconds=runs[1]))
+            runs = [
+                float(
+                    subprocess.run(
+                        [sys.executable, "-c", FIRST_CALL.format(name=name)],
+                        env=env,
+                        check=True,
+                        capture_output=True,
+                        text=True,
+                    ).stdout.split()[-1]
+                )
+                for _ in range(2)
+            ]
+            records.append(
+                dict(
+                    what=f"System {name}",
+                    call="first forward_dynamics in a fresh process, cold plan cache",
+                    seconds=runs[0],
+                )
+            )
+            records.append(
+                dict(
+                    what=f"System {name}",
+                    call="first forward_dynamics in a fresh process, warm plan cache",
+                    seconds=runs[1],
+                )
+            )
     for r in records:
         r["x_floor"] = r["seconds"] / floor
-    meta = dict(date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                machine=f"{platform.machine()} x{os.cpu_count()}", load_average=os.getloadavg(),
-                jax=jax.__version__, python=platform.python_version(), dtype="float64")
+    meta = dict(
+        date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        machine=f"{platform.machine()} x{os.cpu_count()}",
+        load_average=os.getloadavg(),
+        jax=jax.__version__,
+        python=platform.python_version(),
+        dtype="float64",
+    )
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "latency.json"), "w") as fh:
         json.dump(dict(meta=meta, records=records), fh, indent=1)
-    lines = [f"Repeated-call latency, {meta['date']}, {meta['machine']}, load {meta['load_average']}, "
-             f"jax {meta['jax']}, float64; median of 15 after 3 warm-ups\n",
-             "| what | call | per call | × JAX floor |", "|---|---|---|---|"]
+    lines = [
+        f"Repeated-call latency, {meta['date']}, {meta['machine']}, load {meta['load_average']}, "
+        f"jax {meta['jax']}, float64; median of 15 after 3 warm-ups\n",
+        "| what | call | per call | × JAX floor |",
+        "|---|---|---|---|",
+    ]
     for r in records:
         lines.append(f"| {r['what']} | `{r['call']}` | {r['seconds'] * 1e6:.0f} µs | {r['x_floor']:.1f} |")
     text = "\n".join(lines) + "\n"

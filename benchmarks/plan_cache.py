@@ -9,6 +9,7 @@ default XLA settings of dynamo's entry points.
 
     python benchmarks/plan_cache.py [SYSTEM ...]     # default: phantom carm arm6; ~1 min
 """
+
 import json
 import os
 import subprocess
@@ -47,8 +48,7 @@ def run(name, cache):
     env.pop("DYNAMO_PLAN_CACHE", None)
     if cache is not None:
         env["DYNAMO_PLAN_CACHE"] = cache
-    out = subprocess.run([sys.executable, "-c", CHILD, name, ARM6], env=env, capture_output=True, text=True,
-                         check=True)
+    out = subprocess.run([sys.executable, "-c", CHILD, name, ARM6], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -57,13 +57,19 @@ def main(names):
     print("|---|---|---|---|---|---|---|")
     for name in names:
         with tempfile.TemporaryDirectory(prefix="dynamo-plan-cache-") as cache:
-            rows = [("no cache", run(name, None)), ("cache empty (writes)", run(name, cache)),
-                    ("cache written (loads)", run(name, cache))]
+            rows = [
+                ("no cache", run(name, None)),
+                ("cache empty (writes)", run(name, cache)),
+                ("cache written (loads)", run(name, cache)),
+            ]
         base = rows[0][1]["auto_form_s"] + rows[0][1]["first_forward_dynamics_s"]
         for label, r in rows:
             total = r["auto_form_s"] + r["first_forward_dynamics_s"]
-            print(f"| {name} | {r['form']} | {label} | {r['auto_form_s']:.2f} s | "
-                  f"{r['first_forward_dynamics_s']:.2f} s | {total:.2f} s | {total / base:.2f}× |", flush=True)
+            print(
+                f"| {name} | {r['form']} | {label} | {r['auto_form_s']:.2f} s | "
+                f"{r['first_forward_dynamics_s']:.2f} s | {total:.2f} s | {total / base:.2f}× |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ at batch 1024, float64, and prints each setting's figures as ratios to the first
 
     python benchmarks/xla_cpu_compile_flags.py     # a few minutes on 2 cores
 """
+
 import json
 import os
 import subprocess
@@ -24,11 +25,18 @@ sys.path.insert(0, ROOT)
 from _compiled_timing import compile_and_time  # noqa: E402  (benchmarks/)
 from dynamo._runtime import YNN_FLAG  # noqa: E402
 
-SETTINGS = (("entry-point flags", YNN_FLAG),
-            ("+ no fusion emitters", YNN_FLAG + " --xla_cpu_use_fusion_emitters=false"),
-            ("+ one codegen split", YNN_FLAG + " --xla_cpu_parallel_codegen_split_count=1"))
-CASES = [("carm", "trigonometric"), ("phantom", "trigonometric"), ("carm", "linearized"),
-         ("phantom", "linearized"), ("arm6", "aba")]
+SETTINGS = (
+    ("entry-point flags", YNN_FLAG),
+    ("+ no fusion emitters", YNN_FLAG + " --xla_cpu_use_fusion_emitters=false"),
+    ("+ one codegen split", YNN_FLAG + " --xla_cpu_parallel_codegen_split_count=1"),
+)
+CASES = [
+    ("carm", "trigonometric"),
+    ("phantom", "trigonometric"),
+    ("carm", "linearized"),
+    ("phantom", "linearized"),
+    ("arm6", "aba"),
+]
 BATCH = 1024
 STEPS = 20
 
@@ -46,9 +54,12 @@ def child():
 
     rng = np.random.default_rng(0)
     for name, form in CASES:
-        model = serial_arm.from_mjcf(os.path.join(ROOT, "benchmarks", "models", "arm6.xml")) if name == "arm6" \
+        model = (
+            serial_arm.from_mjcf(os.path.join(ROOT, "benchmarks", "models", "arm6.xml"))
+            if name == "arm6"
             else systems.load(name)
-        n = getattr(model, 'system', model).n_dof
+        )
+        n = getattr(model, "system", model).n_dof
         p = compiled(model, form, jnp.float64).prepare()  # one-time setup, untimed
         f = forms.get(form)
         q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (BATCH, n))) for _ in range(3))
@@ -60,8 +71,10 @@ def child():
             pipes.append(("rollout", lambda x: roll(p, x, dt)[0], (x0,), BATCH * STEPS))
         for pipeline, fn, args, count in pipes:
             _, compile_s, best = compile_and_time(fn, args)
-            print(json.dumps(dict(system=name, form=form, pipeline=pipeline, compile_s=compile_s,
-                                  per_s=count / best)), flush=True)
+            print(
+                json.dumps(dict(system=name, form=form, pipeline=pipeline, compile_s=compile_s, per_s=count / best)),
+                flush=True,
+            )
 
 
 def main():
@@ -76,8 +89,10 @@ def main():
         for line in res.stdout.splitlines():
             r = json.loads(line)
             rows.setdefault((r["system"], r["form"], r["pipeline"]), {})[label] = r
-    print(f"jaxlib {__import__('jaxlib').__version__}, {os.cpu_count()} CPUs, batch {BATCH}, float64, "
-          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print(
+        f"jaxlib {__import__('jaxlib').__version__}, {os.cpu_count()} CPUs, batch {BATCH}, float64, "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n"
+    )
     head = " | ".join(f"{lab}: compile s, per s" for lab in labels)
     print(f"| system | form | pipeline | {head} |")
     print("|---|---|---|" + "---|" * len(labels))
@@ -86,8 +101,10 @@ def main():
         cells = [f"{base['compile_s']:.2f} s, {base['per_s']:.3g}"]
         for lab in labels[1:]:
             x = r[lab]
-            cells.append(f"{x['compile_s']:.2f} s ({x['compile_s'] / base['compile_s']:.2f}×), "
-                         f"{x['per_s']:.3g} ({x['per_s'] / base['per_s']:.2f}×)")
+            cells.append(
+                f"{x['compile_s']:.2f} s ({x['compile_s'] / base['compile_s']:.2f}×), "
+                f"{x['per_s']:.3g} ({x['per_s'] / base['per_s']:.2f}×)"
+            )
         print(f"| {system} | {form} | {pipeline} | " + " | ".join(cells) + " |")
 
 

@@ -61,15 +61,17 @@ def main() -> int:
         for trial in range(args.trials):
             t0 = time.perf_counter()
             try:
-                subprocess.run([sys.executable, __file__, "--child"], env={**base, **extra},
-                               timeout=args.timeout, check=True)
+                subprocess.run(
+                    [sys.executable, __file__, "--child"], env={**base, **extra}, timeout=args.timeout, check=True
+                )
                 finished += 1
                 times.append(time.perf_counter() - t0)
                 print(f"{label:14s} trial {trial + 1}: finished in {times[-1]:.1f} s", flush=True)
             except subprocess.TimeoutExpired:
                 print(f"{label:14s} trial {trial + 1}: hung (> {args.timeout:g} s)", flush=True)
-        summary.append(f"{label}: {finished}/{args.trials} finished"
-                       + (f" ({min(times):.1f}-{max(times):.1f} s)" if times else ""))
+        summary.append(
+            f"{label}: {finished}/{args.trials} finished" + (f" ({min(times):.1f}-{max(times):.1f} s)" if times else "")
+        )
     print("; ".join(summary), f"[{os.cpu_count()} CPUs]")
     return 0
 

@@ -12,6 +12,7 @@ once), on the 6-DOF reference arm (benchmarks/models/arm6.xml), float64:
 Timings are of the compiled executable alone (no Python dispatch), best of 10 calls, with
 XLA's default threading (no PJRT_NPROC, no Eigen flag).
 """
+
 import json
 import os
 import subprocess
@@ -22,8 +23,13 @@ from _compiled_timing import compile_and_time  # benchmarks/
 FLAG = "--xla_cpu_experimental_ynn_fusion_type=-reduce"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARM6 = os.path.join(ROOT, "benchmarks", "models", "arm6.xml")
-CASES = [("engine", "batch_first"), ("jacobian", "batch_first"), ("jacobian", "batch_last"),
-         ("aba", "batch_first"), ("aba", "batch_last")]
+CASES = [
+    ("engine", "batch_first"),
+    ("jacobian", "batch_first"),
+    ("jacobian", "batch_last"),
+    ("aba", "batch_first"),
+    ("aba", "batch_last"),
+]
 BATCHES = (256, 4096)
 STEPS = 20
 
@@ -53,12 +59,23 @@ def child():
             roll = rollout_program(arm, f, layout, STEPS, False, False, 2)
             x0 = jnp.concatenate([q, qd], axis=0 if layout == "batch_last" else 1)
             dt = jnp.asarray(1e-3)
-            for metric, fn, args, count in (("forward_dynamics_states_per_s", fd, (q, qd), B),
-                                            ("rollout_steps_per_s", lambda x: roll(p, x, dt)[0], (x0,), B * STEPS)):
+            for metric, fn, args, count in (
+                ("forward_dynamics_states_per_s", fd, (q, qd), B),
+                ("rollout_steps_per_s", lambda x: roll(p, x, dt)[0], (x0,), B * STEPS),
+            ):
                 compiled, compile_s, best = compile_and_time(fn, args)
                 ynn = compiled.as_text().count('"__ynn_fusion"')
-                out.append(dict(form=form, layout=layout, batch=B, metric=metric, value=count / best,
-                                compile_s=compile_s, ynn_fusions=ynn))
+                out.append(
+                    dict(
+                        form=form,
+                        layout=layout,
+                        batch=B,
+                        metric=metric,
+                        value=count / best,
+                        compile_s=compile_s,
+                        ynn_fusions=ynn,
+                    )
+                )
                 print(json.dumps(out[-1]), flush=True)
 
 
@@ -67,19 +84,24 @@ def main():
     for label, flags in (("default", ""), ("-reduce", FLAG)):
         env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + flags).strip())
         env.pop("PJRT_NPROC", None)
-        res = subprocess.run([sys.executable, __file__, "--child"], env=env, capture_output=True, text=True,
-                             check=True)
+        res = subprocess.run([sys.executable, __file__, "--child"], env=env, capture_output=True, text=True, check=True)
         for line in res.stdout.splitlines():
             r = json.loads(line)
             rows.setdefault((r["form"], r["layout"], r["batch"], r["metric"]), {})[label] = r
-    print(f"jaxlib {__import__('jaxlib').__version__}, {os.cpu_count()} CPUs, load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
-    print("| form | layout | batch | metric | default | YNN fusions | -reduce | ratio | compile s (default / -reduce) |")
+    print(
+        f"jaxlib {__import__('jaxlib').__version__}, {os.cpu_count()} CPUs, load average "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}\n"
+    )
+    print(
+        "| form | layout | batch | metric | default | YNN fusions | -reduce | ratio | compile s (default / -reduce) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for (form, layout, B, metric), r in rows.items():
         d, f = r["default"], r["-reduce"]
-        print(f"| {form} | {layout} | {B} | {metric} | {d['value']:.3g} | {d['ynn_fusions']} | {f['value']:.3g} | "
-              f"{f['value'] / d['value']:.2f}× | {d['compile_s']:.1f} / {f['compile_s']:.1f} |")
+        print(
+            f"| {form} | {layout} | {B} | {metric} | {d['value']:.3g} | {d['ynn_fusions']} | {f['value']:.3g} | "
+            f"{f['value'] / d['value']:.2f}× | {d['compile_s']:.1f} / {f['compile_s']:.1f} |"
+        )
 
 
 if __name__ == "__main__":

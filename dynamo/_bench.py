@@ -63,14 +63,15 @@ import numpy as np
 
 from dynamo.errors import InputError
 
-__all__ = ["run", "to_markdown", "plot", "SYSTEMS", "IMPLS", "METRICS", "PIPELINES", "parse_batches",
-           "REQUIRED_KEYS"]
+__all__ = ["run", "to_markdown", "plot", "SYSTEMS", "IMPLS", "METRICS", "PIPELINES", "parse_batches", "REQUIRED_KEYS"]
 
 ARM_NAMES = tuple(f"arm{n}" for n in range(2, 13))
 TREE_NAMES = ("panda", "allegro")
 #: the URDF of each tree system, under example-robot-data's ``robots`` folder
-TREE_URDFS = {"panda": "panda_description/urdf/panda.urdf",
-              "allegro": "allegro_hand_description/urdf/allegro_right_hand.urdf"}
+TREE_URDFS = {
+    "panda": "panda_description/urdf/panda.urdf",
+    "allegro": "allegro_hand_description/urdf/allegro_right_hand.urdf",
+}
 SYSTEMS = ARM_NAMES + ("phantom", "carm") + TREE_NAMES
 #: trees timed with their joint damping and friction loss zeroed, in every implementation: the
 #: Allegro file's 3–10 N m s/rad (and its friction loss, smoothed) on links of about 10 g make
@@ -78,17 +79,32 @@ SYSTEMS = ARM_NAMES + ("phantom", "carm") + TREE_NAMES
 UNDAMPED = ("allegro",)
 IMPLS = ("dynamo", "closed_form", "mjx", "mujoco", "pinocchio")
 DTYPES = ("float32", "float64")
-METRICS = ("mass_matrix_states_per_s", "bias_states_per_s", "coriolis_states_per_s",
-           "forward_dynamics_states_per_s", "rollout_steps_per_s", "grad_rollout_s",
-           "grad_rollout_peak_bytes")
-VARIANTS = ("engine", "linearized", "jacobian", "jacobian_batch_last", "aba", "aba_batch_last", "aba_sharded",
-            "aba_batch_last_sharded", "trigonometric", "trigonometric_batch_last", "trigonometric_compact",
-            "trigonometric_compact_batch_last")
+METRICS = (
+    "mass_matrix_states_per_s",
+    "bias_states_per_s",
+    "coriolis_states_per_s",
+    "forward_dynamics_states_per_s",
+    "rollout_steps_per_s",
+    "grad_rollout_s",
+    "grad_rollout_peak_bytes",
+)
+VARIANTS = (
+    "engine",
+    "linearized",
+    "jacobian",
+    "jacobian_batch_last",
+    "aba",
+    "aba_batch_last",
+    "aba_sharded",
+    "aba_batch_last_sharded",
+    "trigonometric",
+    "trigonometric_batch_last",
+    "trigonometric_compact",
+    "trigonometric_compact_batch_last",
+)
 PIPELINES = ("mass_matrix", "bias", "coriolis", "forward_dynamics", "rollout", "grad")
-REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value",
-                 "versions", "date")
-ARM6_XML = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                        "benchmarks", "models", "arm6.xml")
+REQUIRED_KEYS = ("device", "system", "impl", "variant", "dtype", "batch", "metric", "value", "versions", "date")
+ARM6_XML = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "models", "arm6.xml")
 MAX_BATCH = 1 << 20
 
 
@@ -140,6 +156,7 @@ def device_info() -> Dict[str, str]:
 # timing
 # ---------------------------------------------------------------------------
 
+
 def _block(x):
     import jax
 
@@ -178,6 +195,7 @@ def _peak_bytes(compiled) -> Optional[int]:
 # models
 # ---------------------------------------------------------------------------
 
+
 @functools.lru_cache(maxsize=None)
 def _arm(name: str):
     from dynamo.systems import serial_arm
@@ -194,10 +212,12 @@ def _urdf_path(name: str) -> str:
     try:
         dist = md.distribution("example-robot-data")
     except md.PackageNotFoundError:
-        raise InputError(f"system {name!r} needs the package example-robot-data "
-                         "(pip install example-robot-data)") from None
-    path = str(dist.locate_file(os.path.join("cmeel.prefix", "share", "example-robot-data", "robots",
-                                             TREE_URDFS[name])))
+        raise InputError(
+            f"system {name!r} needs the package example-robot-data (pip install example-robot-data)"
+        ) from None
+    path = str(
+        dist.locate_file(os.path.join("cmeel.prefix", "share", "example-robot-data", "robots", TREE_URDFS[name]))
+    )
     if not os.path.isfile(path):
         raise InputError(f"system {name!r}: example-robot-data has no {TREE_URDFS[name]}")
     return path
@@ -235,8 +255,9 @@ def _mujoco_model(name: str):
         except InputError as err:
             if "balanceinertia" not in str(err):
                 raise
-        text = _verify_file.mujoco_urdf(system.chain.source[1]).replace('balanceinertia="false"',
-                                                                          'balanceinertia="true"')
+        text = _verify_file.mujoco_urdf(system.chain.source[1]).replace(
+            'balanceinertia="false"', 'balanceinertia="true"'
+        )
         m = mujoco.MjModel.from_xml_string(text)
         m.opt.gravity[:] = [float(system.params[f"g{a}"]) for a in "xyz"]
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT) | int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
@@ -294,20 +315,26 @@ def _closed_form(name):
     if name == "phantom":
         from dynamo.published import phantom as pub
 
-        return (lambda q, p: pub.mass_matrix(q, p),
-                lambda q, qd, p: pub.coriolis_matrix_corrected(q, qd, p) @ qd + pub.gravity_vector(q, p))
+        return (
+            lambda q, p: pub.mass_matrix(q, p),
+            lambda q, qd, p: pub.coriolis_matrix_corrected(q, qd, p) @ qd + pub.gravity_vector(q, p),
+        )
     if name == "carm":
         from dynamo.published import carm as pub_carm
 
-        return (lambda q, p: pub_carm.mass_matrix_eq2_25(q, p),
-                lambda q, qd, p: pub_carm.coriolis_vector_eq2_26(q, qd, p)
-                + pub_carm.gravity_vector_eq2_27(q, p, com_homogeneous=1.0))
+        return (
+            lambda q, p: pub_carm.mass_matrix_eq2_25(q, p),
+            lambda q, qd, p: (
+                pub_carm.coriolis_vector_eq2_26(q, qd, p) + pub_carm.gravity_vector_eq2_27(q, p, com_homogeneous=1.0)
+            ),
+        )
     return None
 
 
 # ---------------------------------------------------------------------------
 # the measurements
 # ---------------------------------------------------------------------------
+
 
 class _Recorder:
     def __init__(self, base, log):
@@ -319,8 +346,17 @@ class _Recorder:
     def add(self, system, impl, variant, dtype, batch, metric, value, **extra):
         if value is None:
             return
-        rec = dict(self.base, system=system, impl=impl, variant=variant, dtype=dtype, batch=int(batch),
-                   metric=metric, value=float(value), **extra)
+        rec = dict(
+            self.base,
+            system=system,
+            impl=impl,
+            variant=variant,
+            dtype=dtype,
+            batch=int(batch),
+            metric=metric,
+            value=float(value),
+            **extra,
+        )
         self.records.append(rec)
         if self.jsonl:  # survives a killed run
             import json
@@ -351,19 +387,32 @@ def _dynamo_variants(name, model):
     from dynamo.systems.serial_arm import SerialArm
 
     if name in TREE_NAMES:  # rigid trees: the tree algorithms and the Jacobian form (no engine)
-        return [("jacobian", "jacobian", "batch_first"), ("jacobian_batch_last", "jacobian", "batch_last"),
-                ("aba", "aba", "batch_first"), ("aba_batch_last", "aba", "batch_last"),
-                ("aba_sharded", "aba", "batch_first"), ("aba_batch_last_sharded", "aba", "batch_last")]
+        return [
+            ("jacobian", "jacobian", "batch_first"),
+            ("jacobian_batch_last", "jacobian", "batch_last"),
+            ("aba", "aba", "batch_first"),
+            ("aba_batch_last", "aba", "batch_last"),
+            ("aba_sharded", "aba", "batch_first"),
+            ("aba_batch_last_sharded", "aba", "batch_last"),
+        ]
     if isinstance(model, SerialArm):
-        return [("engine", "engine", "batch_first"), ("jacobian", "jacobian", "batch_first"),
-                ("jacobian_batch_last", "jacobian", "batch_last"), ("aba", "aba", "batch_first"),
-                ("aba_batch_last", "aba", "batch_last"), ("aba_sharded", "aba", "batch_first"),
-                ("aba_batch_last_sharded", "aba", "batch_last")]
-    return [("engine", "engine", "batch_first"), ("linearized", "linearized", "batch_first"),
-            ("trigonometric", "trigonometric", "batch_first"),
-            ("trigonometric_batch_last", "trigonometric", "batch_last"),
-            ("trigonometric_compact", "trigonometric_compact", "batch_first"),
-            ("trigonometric_compact_batch_last", "trigonometric_compact", "batch_last")]
+        return [
+            ("engine", "engine", "batch_first"),
+            ("jacobian", "jacobian", "batch_first"),
+            ("jacobian_batch_last", "jacobian", "batch_last"),
+            ("aba", "aba", "batch_first"),
+            ("aba_batch_last", "aba", "batch_last"),
+            ("aba_sharded", "aba", "batch_first"),
+            ("aba_batch_last_sharded", "aba", "batch_last"),
+        ]
+    return [
+        ("engine", "engine", "batch_first"),
+        ("linearized", "linearized", "batch_first"),
+        ("trigonometric", "trigonometric", "batch_first"),
+        ("trigonometric_batch_last", "trigonometric", "batch_last"),
+        ("trigonometric_compact", "trigonometric_compact", "batch_first"),
+        ("trigonometric_compact_batch_last", "trigonometric_compact", "batch_last"),
+    ]
 
 
 def _on_devices(fn, params, *args):
@@ -408,12 +457,32 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             _block(dyn.prepare(None).coefficients)
             t2 = time.perf_counter()
             if name not in rec.setup:  # the first use of the plan in this process built it
-                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_plan_s", t1 - t0, form=form_name,
-                        terms=plan.n_terms, one_time=True,
-                        plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)))  # loaded, if kept
+                rec.add(
+                    name,
+                    "dynamo",
+                    variant,
+                    dtype,
+                    1,
+                    "trigonometric_plan_s",
+                    t1 - t0,
+                    form=form_name,
+                    terms=plan.n_terms,
+                    one_time=True,
+                    plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)),
+                )  # loaded, if kept
             if (name, dtype) not in rec.setup:
-                rec.add(name, "dynamo", variant, dtype, 1, "trigonometric_coefficients_s", t2 - t1, form=form_name,
-                        one_time=True, plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)))
+                rec.add(
+                    name,
+                    "dynamo",
+                    variant,
+                    dtype,
+                    1,
+                    "trigonometric_coefficients_s",
+                    t2 - t1,
+                    form=form_name,
+                    one_time=True,
+                    plan_cache=bool(os.environ.get(PLAN_CACHE_ENV)),
+                )
             rec.setup.update({name, (name, dtype)})
         # the parameters (and the trigonometric coefficients) are an argument of each
         # program, as in the System methods: closed over, XLA would fold them in as
@@ -434,8 +503,10 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
                 dt_arr = jnp.asarray(dt, dtype)
                 sharded_pipes = {  # the parameters an argument, replicated
                     "forward_dynamics": (_on_devices(fd, data, q, qd, jnp.zeros_like(q)), B),
-                    "rollout": (_on_devices(lambda pp, x: roll(pp, x, dt_arr)[0], data, jnp.concatenate([q, qd], axis=1)),
-                                B * steps),
+                    "rollout": (
+                        _on_devices(lambda pp, x: roll(pp, x, dt_arr)[0], data, jnp.concatenate([q, qd], axis=1)),
+                        B * steps,
+                    ),
                 }
                 for pname, ((fn, args), count) in sharded_pipes.items():
                     if pname not in pipes:
@@ -465,11 +536,17 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
             for pname, (fn, args, count) in pipelines.items():
                 if pname not in pipes or (not form.gives_mass_matrix and pname in ("mass_matrix", "bias")):
                     continue  # the articulated-body algorithm gives q̈ only
-                if (layout == "batch_last" and form_name != "aba" and system.n_dof > UNROLL_MAX
-                        and pname in ("forward_dynamics", "rollout")):
+                if (
+                    layout == "batch_last"
+                    and form_name != "aba"
+                    and system.n_dof > UNROLL_MAX
+                    and pname in ("forward_dynamics", "rollout")
+                ):
                     # q̈ = M⁻¹(τ − b) by fastdyn.solve: unrolled up to UNROLL_MAX, LAPACK (one state) beyond
-                    rec.log(f"note: {name} {variant} {pname} skipped (n = {system.n_dof} > {UNROLL_MAX}: "
-                            "the batch-last solve is unrolled only up to that)")
+                    rec.log(
+                        f"note: {name} {variant} {pname} skipped (n = {system.n_dof} > {UNROLL_MAX}: "
+                        "the batch-last solve is unrolled only up to that)"
+                    )
                     continue
                 args = (data,) + args
                 compiled_fn, tc = _compile(fn, *args)
@@ -495,7 +572,9 @@ def _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, gr
         extra = dict(form=form_name, layout=layout, steps=grad_steps)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_s", t, **extra)
         rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_compile_s", tc, **extra)
-        rec.add(name, "dynamo", variant, dtype, grad_batch, "grad_rollout_peak_bytes", _peak_bytes(compiled_fn), **extra)
+        rec.add(
+            name, "dynamo", variant, dtype, grad_batch, "grad_rollout_peak_bytes", _peak_bytes(compiled_fn), **extra
+        )
 
 
 def _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes):
@@ -519,8 +598,11 @@ def _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes):
             "mass_matrix": (lambda pp, a: jax.vmap(lambda a_: M_fn(a_, pp))(a), (q,), B),
             "bias": (lambda pp, a, b: jax.vmap(lambda a_, b_: b_fn(a_, b_, pp))(a, b), (q, qd), B),
             "forward_dynamics": (lambda pp, a, b: jax.vmap(lambda a_, b_: qdd(pp, a_, b_))(a, b), (q, qd), B),
-            "rollout": (lambda pp, x: _rk4_rollout(lambda a, b: qdd(pp, a, b), n, steps, jnp.asarray(dt, dtype))(x),
-                        (x0,), B * steps),
+            "rollout": (
+                lambda pp, x: _rk4_rollout(lambda a, b: qdd(pp, a, b), n, steps, jnp.asarray(dt, dtype))(x),
+                (x0,),
+                B * steps,
+            ),
         }
         for pname, (fn, args, count) in pipelines.items():
             if pname not in pipes:
@@ -560,8 +642,11 @@ def _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_step
         q, qd = _states(system, B, dtype)
         dxb = place(q, qd)
         fwd = lambda d: jax.vmap(mjx.forward, in_axes=(None, 0))(mx, d).qacc  # noqa: E731
-        roll = lambda d: jax.lax.scan(  # noqa: E731
-            lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(mx, d), None), d, None, length=steps)[0].qpos
+        roll = lambda d: (
+            jax.lax.scan(  # noqa: E731
+                lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(mx, d), None), d, None, length=steps
+            )[0].qpos
+        )
         real = str(dx0.qpos.dtype)
         for pname, fn, count in (("forward_dynamics", fwd, B), ("rollout", roll, B * steps)):
             if pname not in pipes:
@@ -579,9 +664,10 @@ def _bench_mjx(rec, name, dtype, batches, steps, min_time, grad_batch, grad_step
 
     def loss(mass):
         mm = mx.replace(body_mass=mass)
-        d = jax.lax.scan(lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(mm, d), None), dxb, None,
-                         length=grad_steps)[0]
-        return jnp.sum(d.qpos ** 2) + jnp.sum(d.qvel ** 2)
+        d = jax.lax.scan(
+            lambda d, _: (jax.vmap(mjx.step, in_axes=(None, 0))(mm, d), None), dxb, None, length=grad_steps
+        )[0]
+        return jnp.sum(d.qpos**2) + jnp.sum(d.qvel**2)
 
     try:
         compiled, tc = _compile(jax.grad(loss), mx.body_mass)
@@ -626,8 +712,17 @@ def _bench_mujoco(rec, name, batches, steps, dt, min_time):
             with mj_rollout.Rollout(nthread=threads) as r:
                 call = lambda: r.rollout(m, datas, x0, nstep=steps)  # noqa: E731
                 t = _best(call, min_time)
-            rec.add(name, "mujoco", f"rollout_nthread{threads}", "float64", B, "rollout_steps_per_s",
-                    B * steps / t, nthread=threads, **extra)
+            rec.add(
+                name,
+                "mujoco",
+                f"rollout_nthread{threads}",
+                "float64",
+                B,
+                "rollout_steps_per_s",
+                B * steps / t,
+                nthread=threads,
+                **extra,
+            )
 
 
 def _bench_pinocchio(rec, name, n_states, min_time, pipes, batches=()):
@@ -683,8 +778,9 @@ def _bench_pinocchio(rec, name, n_states, min_time, pipes, batches=()):
                 f(k)
 
         t = _best(loop, min_time)
-        rec.add(name, "pinocchio", "state_by_state", "float64", 1, f"{pname}_states_per_s", n_states / t,
-                states=n_states)
+        rec.add(
+            name, "pinocchio", "state_by_state", "float64", 1, f"{pname}_states_per_s", n_states / t, states=n_states
+        )
     # the whole batch in one call, looped over in C++ (OpenMP threads over a pool of datas)
     parallel = {"forward_dynamics": getattr(pin, "abaInParallel", None), "bias": getattr(pin, "rneaInParallel", None)}
     if not any(parallel.values()) or not hasattr(pin, "ModelPool"):
@@ -700,16 +796,36 @@ def _bench_pinocchio(rec, name, n_states, min_time, pipes, batches=()):
                 continue
             for threads in sorted({1, cores}):
                 t = _best(lambda: f(threads, pool, qb, qdb, zeros, out), min_time)
-                rec.add(name, "pinocchio", f"in_parallel_nthread{threads}", "float64", B, f"{pname}_states_per_s",
-                        B / t, nthread=threads)
+                rec.add(
+                    name,
+                    "pinocchio",
+                    f"in_parallel_nthread{threads}",
+                    "float64",
+                    B,
+                    f"{pname}_states_per_s",
+                    B / t,
+                    nthread=threads,
+                )
 
 
-def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[str] = IMPLS,
-        dtypes: Sequence[str] = ("float64",), batches: Sequence[int] = (1, 16, 256, 1024),
-        steps: int = 200, dt: float = 1e-3, min_time: float = 0.5, grad_batch: int = 64,
-        grad_steps: int = 50, pinocchio_states: int = 1000, cache_dir: Optional[str] = None,
-        pipelines: Sequence[str] = PIPELINES, quick: bool = False, variants: Sequence[str] = (),
-        jsonl: Optional[str] = None, log=print) -> List[dict]:
+def run(
+    systems: Sequence[str] = ("arm6", "phantom", "carm"),
+    impls: Sequence[str] = IMPLS,
+    dtypes: Sequence[str] = ("float64",),
+    batches: Sequence[int] = (1, 16, 256, 1024),
+    steps: int = 200,
+    dt: float = 1e-3,
+    min_time: float = 0.5,
+    grad_batch: int = 64,
+    grad_steps: int = 50,
+    pinocchio_states: int = 1000,
+    cache_dir: Optional[str] = None,
+    pipelines: Sequence[str] = PIPELINES,
+    quick: bool = False,
+    variants: Sequence[str] = (),
+    jsonl: Optional[str] = None,
+    log=print,
+) -> List[dict]:
     """Measure and return the records (a list of dicts with :data:`REQUIRED_KEYS`).
 
     Missing optional packages (mujoco-mjx, pinocchio) skip that implementation with a note.
@@ -728,18 +844,28 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
     batches = [int(b) for b in batches]
     if not batches or any(b < 1 or b > MAX_BATCH for b in batches):
         raise InputError(f"batches must be integers in 1..{MAX_BATCH}, got {batches}")
-    for label, v in (("steps", steps), ("grad_batch", grad_batch), ("grad_steps", grad_steps),
-                     ("pinocchio_states", pinocchio_states)):
+    for label, v in (
+        ("steps", steps),
+        ("grad_batch", grad_batch),
+        ("grad_steps", grad_steps),
+        ("pinocchio_states", pinocchio_states),
+    ):
         if not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"{label} must be a positive integer, got {v!r}")
     if cache_dir:
         jax.config.update("jax_compilation_cache_dir", cache_dir)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
-    base = dict(device_info(), versions=versions(),
-                date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                compilation_cache=bool(cache_dir), steps=steps, dt=dt,
-                xla_flags=os.environ.get("XLA_FLAGS", ""), pjrt_nproc=os.environ.get("PJRT_NPROC", ""))
+    base = dict(
+        device_info(),
+        versions=versions(),
+        date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        compilation_cache=bool(cache_dir),
+        steps=steps,
+        dt=dt,
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
+        pjrt_nproc=os.environ.get("PJRT_NPROC", ""),
+    )
     rec = _Recorder(base, log)
     rec.jsonl, rec.variants = jsonl, tuple(variants)
     t_start = time.perf_counter()
@@ -756,8 +882,7 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
         for dtype in dtypes:
             with jax.enable_x64(dtype == "float64"):
                 if "dynamo" in available:
-                    _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps,
-                                  pipes, quick)
+                    _bench_dynamo(rec, name, dtype, batches, steps, dt, min_time, grad_batch, grad_steps, pipes, quick)
                 if "closed_form" in available:
                     _bench_closed_form(rec, name, dtype, batches, steps, dt, min_time, pipes)
                 if "mjx" in available:
@@ -773,6 +898,7 @@ def run(systems: Sequence[str] = ("arm6", "phantom", "carm"), impls: Sequence[st
 # ---------------------------------------------------------------------------
 # reports
 # ---------------------------------------------------------------------------
+
 
 def _fmt(v: float) -> str:
     return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.2e}"
@@ -803,11 +929,12 @@ def to_markdown(records: List[dict]) -> str:
         if first.get("xla_flags"):
             note += f"; XLA_FLAGS {first['xla_flags']}"
         lines.append(note + "\n")
-        lines.append("| system | dtype | batch | metric | dynamo (best variant) | "
-                     + " | ".join(baselines) + " |")
+        lines.append("| system | dtype | batch | metric | dynamo (best variant) | " + " | ".join(baselines) + " |")
         lines.append("|---" * (5 + len(baselines)) + "|")
-        rows = sorted({(r["system"], r["dtype"], r["batch"], r["metric"]) for r in recs if r["impl"] == "dynamo"},
-                      key=lambda k: (k[0], k[3], k[1], k[2]))
+        rows = sorted(
+            {(r["system"], r["dtype"], r["batch"], r["metric"]) for r in recs if r["impl"] == "dynamo"},
+            key=lambda k: (k[0], k[3], k[1], k[2]),
+        )
         for system, dtype, batch, metric in rows:
             lower_better = metric.endswith("_s") and not metric.endswith("per_s") or metric.endswith("_bytes")
             mine = by_key[(device, system, dtype, batch, metric, "dynamo")]
@@ -816,21 +943,27 @@ def to_markdown(records: List[dict]) -> str:
             for impl in baselines:
                 cand = by_key.get((device, system, dtype, batch, metric, impl))
                 if not cand and impl in ("mujoco", "pinocchio"):  # float64 only: the same batch, else
-                    cand = by_key.get((device, system, "float64", batch, metric, impl)) or \
-                        (by_key.get((device, system, "float64", 1, metric, impl)) if impl == "pinocchio" else None)
+                    cand = by_key.get((device, system, "float64", batch, metric, impl)) or (
+                        by_key.get((device, system, "float64", 1, metric, impl)) if impl == "pinocchio" else None
+                    )
                 if not cand:
                     cells.append("")
                     continue
                 ref = (min if lower_better else max)(cand, key=lambda r: r["value"])
                 ratio = ref["value"] / best["value"] if lower_better else best["value"] / ref["value"]
                 cells.append(f"{_fmt(ref['value'])} ({ratio:.2f}×)")
-            lines.append(f"| {system} | {dtype} | {batch} | {metric} | {_fmt(best['value'])} ({best['variant']}) | "
-                         + " | ".join(cells) + " |")
+            lines.append(
+                f"| {system} | {dtype} | {batch} | {metric} | {_fmt(best['value'])} ({best['variant']}) | "
+                + " | ".join(cells)
+                + " |"
+            )
         lines.append("")
-    lines.append("Ratios: throughputs dynamo/baseline, times and bytes baseline/dynamo — above 1 dynamo is "
-                 "ahead. MuJoCo C: the faster of 1 thread and all cores; Pinocchio: the faster of its C++ batch loop "
-                 "(abaInParallel/rneaInParallel, 1 thread or all cores) at the same batch, else state by state "
-                 "from Python. Both run in float64: a float32 row is set against their float64 figure.\n")
+    lines.append(
+        "Ratios: throughputs dynamo/baseline, times and bytes baseline/dynamo — above 1 dynamo is "
+        "ahead. MuJoCo C: the faster of 1 thread and all cores; Pinocchio: the faster of its C++ batch loop "
+        "(abaInParallel/rneaInParallel, 1 thread or all cores) at the same batch, else state by state "
+        "from Python. Both run in float64: a float32 row is set against their float64 figure.\n"
+    )
     return "\n".join(lines)
 
 
@@ -854,8 +987,13 @@ def plot(records: List[dict], path: str, metric: str = "rollout_steps_per_s") ->
         groups.setdefault((r["system"], r["impl"], r["variant"], r["dtype"]), []).append((r["batch"], r["value"]))
     for (system, impl, variant, dtype), pts in sorted(groups.items()):
         pts.sort()
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o",
-                linestyle="-" if impl == "dynamo" else "--", label=f"{system} {impl} {variant} {dtype}")
+        ax.plot(
+            [p[0] for p in pts],
+            [p[1] for p in pts],
+            marker="o",
+            linestyle="-" if impl == "dynamo" else "--",
+            label=f"{system} {impl} {variant} {dtype}",
+        )
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
     ax.set_xlabel("batch size")
@@ -871,9 +1009,18 @@ def plot(records: List[dict], path: str, metric: str = "rollout_steps_per_s") ->
 
 #: ``--quick``: one small batch, q̈ and rollouts, one gradient (the jacobian form), no MJX (its CPU
 #: compile is slow, docs/performance.md#mjx-compile; the GPU run measures it).
-QUICK = dict(systems=("arm6", "phantom"), impls=("dynamo", "closed_form", "mujoco", "pinocchio"),
-             batches=(16,), steps=10, min_time=0.02, grad_batch=4, grad_steps=5, pinocchio_states=50,
-             pipelines=("forward_dynamics", "rollout", "grad"), quick=True)
+QUICK = dict(
+    systems=("arm6", "phantom"),
+    impls=("dynamo", "closed_form", "mujoco", "pinocchio"),
+    batches=(16,),
+    steps=10,
+    min_time=0.02,
+    grad_batch=4,
+    grad_steps=5,
+    pinocchio_states=50,
+    pipelines=("forward_dynamics", "rollout", "grad"),
+    quick=True,
+)
 
 
 def main(args) -> int:

@@ -39,11 +39,12 @@ import re
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import trigpoly
+from dynamo._core.validation import param_items
 from dynamo._forms import PLAN_CACHE_ENV, system_of, trig_plan
+from dynamo._identify import base_parameters, coefficient_map
 from dynamo.errors import InputError
 from dynamo.systems import System
 
@@ -57,7 +58,6 @@ __all__ = ["closed_form", "ClosedForm", "SYMBOLIC_MODES", "write_text"]
 SYMBOLIC_MODES = (False, True, "params", "base")
 
 _DROP = 1e-13  # relative to the column's largest coefficient of M (of V)
-_AFFINE_RTOL = 1e-10
 
 # Per-angle basis of the plan (1, cos q, sin q, cos 2q, sin 2q) as e^{ikq} weights.
 _EXP = {0: {0: 1.0}, 1: {1: 0.5, -1: 0.5}, 2: {1: -0.5j, -1: 0.5j}, 3: {2: 0.5, -2: 0.5}, 4: {2: -0.5j, -2: 0.5j}}
@@ -78,6 +78,7 @@ def _sympy():
 # ---------------------------------------------------------------------------
 # The plan's products → the Fourier form
 # ---------------------------------------------------------------------------
+
 
 def _fourier(periodic: Tuple[bool, ...], m: Tuple[int, ...]) -> Dict[Key, float]:
     """The product of basis functions ``m`` as ``{(kind, k, powers): weight}``."""
@@ -147,7 +148,7 @@ def _diff(poly: Poly, i: int, periodic: Tuple[bool, ...]) -> Poly:
         else:
             if p[i] == 0:
                 continue
-            _add(out, (kind, k, p[:i] + (p[i] - 1,) + p[i + 1:]), p[i] * v)
+            _add(out, (kind, k, p[:i] + (p[i] - 1,) + p[i + 1 :]), p[i] * v)
     return out
 
 
@@ -162,54 +163,12 @@ def _combine(*weighted: Tuple[float, Poly]) -> Poly:
 def _order(key: Key):
     kind, k, p = key
     used = [i for i in range(len(k)) if k[i] or p[i]]
-    return (sum(p), len(used), sum(abs(x) for x in k), used, [-abs(x) for x in k], [x < 0 for x in k],
-            kind != "c", p)
+    return (sum(p), len(used), sum(abs(x) for x in k), used, [-abs(x) for x in k], [x < 0 for x in k], kind != "c", p)
 
 
 # ---------------------------------------------------------------------------
 # Coefficients: numeric, or affine in π or β
 # ---------------------------------------------------------------------------
-
-def _coefficients_at(tp, system: System, params: Mapping[str, float]) -> np.ndarray:
-    dtype = np.float64
-    with jax.ensure_compile_time_eval():
-        return np.asarray(trigpoly.coefficients(tp, system.lagrangian, {k: np.asarray(v, dtype)
-                                                                         for k, v in params.items()}), float)
-
-
-def _affine_map(tp, system: System, params: Mapping[str, float]):
-    """``(c0 (T,), K (T, p))`` with ``c(π) = c0 + K π`` at the other parameters ``params``,
-    from differences about π(params) (steps sized so that each column is resolved to
-    rounding), checked at a random π."""
-    spec = system.identification
-    pi_star = np.asarray(spec.from_params(params), float)
-    full = lambda pi: {k: float(v) for k, v in spec.to_params(jnp.asarray(pi), dict(params)).items()}  # noqa: E731
-    c_star = _coefficients_at(tp, system, full(pi_star))
-    scale_c = max(np.abs(c_star).max(), 1e-300)
-    typical = max(np.abs(pi_star).max(), 1.0)
-    p = len(pi_star)
-    K = np.zeros((len(c_star), p))
-    steps = np.zeros(p)
-    for j in range(p):
-        step = max(abs(pi_star[j]), 1e-3 * typical)
-        for _ in range(2):  # a second pass where the first step moved c too little to resolve K_j
-            e = pi_star.copy()
-            e[j] += step
-            K[:, j] = (_coefficients_at(tp, system, full(e)) - c_star) / step
-            size = np.abs(K[:, j]).max() * step
-            if size == 0.0 or size >= 1e-2 * scale_c:
-                break
-            step = scale_c / np.abs(K[:, j]).max()
-        steps[j] = step
-    c0 = c_star - K @ pi_star
-    rng = np.random.default_rng(0)
-    pi_test = pi_star * (1 + 0.3 * rng.uniform(-1, 1, p)) + 0.01 * typical * rng.uniform(-1, 1, p) * (pi_star == 0)
-    got = c0 + K @ pi_test
-    ref = _coefficients_at(tp, system, full(pi_test))
-    if np.abs(got - ref).max() > _AFFINE_RTOL * max(np.abs(ref).max(), 1e-300):
-        raise InputError(f"the closed form's coefficients of {system.name!r} are not affine in its identification "
-                         f"parameters; use symbolic=False")
-    return c0, K, pi_star, steps
 
 
 def _snap(x: np.ndarray, rtol: float = 1e-13) -> np.ndarray:
@@ -242,8 +201,31 @@ def _name_expr(name: str, params: Mapping[str, Any]):
 # Names: LaTeX and identifiers
 # ---------------------------------------------------------------------------
 
-_GREEK = ("alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota", "kappa", "lambda", "mu",
-          "nu", "xi", "pi", "rho", "sigma", "tau", "upsilon", "phi", "chi", "psi", "omega")
+_GREEK = (
+    "alpha",
+    "beta",
+    "gamma",
+    "delta",
+    "epsilon",
+    "zeta",
+    "eta",
+    "theta",
+    "iota",
+    "kappa",
+    "lambda",
+    "mu",
+    "nu",
+    "xi",
+    "pi",
+    "rho",
+    "sigma",
+    "tau",
+    "upsilon",
+    "phi",
+    "chi",
+    "psi",
+    "omega",
+)
 
 
 def _latex_name(name: str) -> str:
@@ -285,6 +267,7 @@ def _identifier(name: str, taken: set) -> str:
 # The closed form
 # ---------------------------------------------------------------------------
 
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ClosedForm:
     """The exact closed form of a system's M, Christoffel C, G and bias (``C q̇ + G``).
@@ -312,11 +295,11 @@ class ClosedForm:
     fixed_parameters: Mapping[str, float]
     base_parameters: Mapping[str, str]
     n_plan_terms: int
-    _mass: Tuple[Poly, ...]                 # upper entries, row by row
+    _mass: Tuple[Poly, ...]  # upper entries, row by row
     _potential: Poly
-    _christoffel: Tuple[Tuple[Dict[int, Poly], ...], ...]   # [i][j] -> {k: poly}
+    _christoffel: Tuple[Tuple[Dict[int, Poly], ...], ...]  # [i][j] -> {k: poly}
     _gravity: Tuple[Poly, ...]
-    _bias: Tuple[Dict[Tuple[int, int], Poly], ...]        # [i] -> {(j, k): poly}, G at (-1, -1)
+    _bias: Tuple[Dict[Tuple[int, int], Poly], ...]  # [i] -> {(j, k): poly}, G at (-1, -1)
     _params: Mapping[str, float]
     _base_rows: Optional[Tuple[Tuple[Tuple[str, float], ...], ...]] = None
 
@@ -329,9 +312,12 @@ class ClosedForm:
     def n_terms(self) -> Dict[str, int]:
         """Fourier terms of M (upper triangle), of the Christoffel C (per velocity), of G and
         of V."""
-        return {"mass_matrix": sum(len(p) for p in self._mass),
-                "coriolis_matrix": sum(len(p) for row in self._christoffel for e in row for p in e.values()),
-                "gravity": sum(len(p) for p in self._gravity), "potential": len(self._potential)}
+        return {
+            "mass_matrix": sum(len(p) for p in self._mass),
+            "coriolis_matrix": sum(len(p) for row in self._christoffel for e in row for p in e.values()),
+            "gravity": sum(len(p) for p in self._gravity),
+            "potential": len(self._potential),
+        }
 
     # -- SymPy ----------------------------------------------------------------------
     @functools.cached_property
@@ -360,8 +346,10 @@ class ClosedForm:
         if self._base_rows is None:
             return {}
         sp = _sympy()
-        return {sp.Symbol(b): sp.Add(*[sp.Float(w) * _name_expr(nm, self._params) for nm, w in row])
-                for b, row in zip(self.parameter_names, self._base_rows)}
+        return {
+            sp.Symbol(b): sp.Add(*[sp.Float(w) * _name_expr(nm, self._params) for nm, w in row])
+            for b, row in zip(self.parameter_names, self._base_rows)
+        }
 
     @property
     def values(self) -> Dict[Any, float]:
@@ -384,7 +372,7 @@ class ClosedForm:
     def _sym_trig(self, key: Key):
         sp = _sympy()
         kind, k, p = key
-        out = sp.Mul(*[x ** e for x, e in zip(self.q, p) if e])
+        out = sp.Mul(*[x**e for x, e in zip(self.q, p) if e])
         if any(k):
             arg = sp.Add(*[ki * x for ki, x in zip(k, self.q) if ki])
             out = out * (sp.cos(arg) if kind == "c" else sp.sin(arg))
@@ -414,7 +402,9 @@ class ClosedForm:
         sp = _sympy()
         C = sp.zeros(self.n, self.n)
         for i, j in itertools.product(range(self.n), repeat=2):
-            C[i, j] = sp.Add(*[self._sym_poly(poly) * self.qd[k] for k, poly in sorted(self._christoffel[i][j].items())])
+            C[i, j] = sp.Add(
+                *[self._sym_poly(poly) * self.qd[k] for k, poly in sorted(self._christoffel[i][j].items())]
+            )
         return C
 
     @functools.cached_property
@@ -429,8 +419,14 @@ class ClosedForm:
         sp = _sympy()
         rows = []
         for b in self._bias:
-            rows.append(sp.Add(*[self._sym_poly(poly) * (1 if j < 0 else self.qd[j] * self.qd[k])
-                                 for (j, k), poly in sorted(b.items())]))
+            rows.append(
+                sp.Add(
+                    *[
+                        self._sym_poly(poly) * (1 if j < 0 else self.qd[j] * self.qd[k])
+                        for (j, k), poly in sorted(b.items())
+                    ]
+                )
+            )
         return sp.Matrix(rows)
 
     # -- numbers ----------------------------------------------------------------------
@@ -443,14 +439,20 @@ class ClosedForm:
         (C q̇ + G) and ``gravity(q, g)``, numeric coefficients at the parameters, q in the
         order of :attr:`q_names`."""
         n = self.n
-        lines = [f"/* Closed form of {self.name}: M(q), bias = C(q, qd) qd + G(q) and G(q), generated by dynamo",
-                 "   (dynamo closed-form) from its trigonometric plan; numeric coefficients at the parameters below.",
-                 "   q, qd in the order: " + ", ".join(self.q_names) + ".  Compile: cc -std=c99 -O2 -c FILE.c",
-                 "   Parameters: " + _wrap(", ".join(f"{k} = {v:.15g}" for k, v in sorted(self._params.items())), "   "),
-                 "*/", "#include <math.h>", ""]
+        lines = [
+            f"/* Closed form of {self.name}: M(q), bias = C(q, qd) qd + G(q) and G(q), generated by dynamo",
+            "   (dynamo closed-form) from its trigonometric plan; numeric coefficients at the parameters below.",
+            "   q, qd in the order: " + ", ".join(self.q_names) + ".  Compile: cc -std=c99 -O2 -c FILE.c",
+            "   Parameters: " + _wrap(", ".join(f"{k} = {v:.15g}" for k, v in sorted(self._params.items())), "   "),
+            "*/",
+            "#include <math.h>",
+            "",
+        ]
 
         def trig_defs(polys):
-            keys = sorted({key[:2] for poly in polys for key in poly if any(key[1])}, key=lambda x: _order((x[0], x[1], (0,) * n)))
+            keys = sorted(
+                {key[:2] for poly in polys for key in poly if any(key[1])}, key=lambda x: _order((x[0], x[1], (0,) * n))
+            )
             out = []
             for kind, k in keys:
                 arg = _c_sum(k)
@@ -497,9 +499,13 @@ class ClosedForm:
         taken: set = set()
         qv = [_identifier(x, taken) for x in self.q_names]
         qdv = [_identifier(x + "_dot", taken) for x in self.q_names]
-        head = [f'"""Closed form of {self.name}, generated by dynamo (dynamo closed-form --sympy) from its',
-                f'trigonometric plan; coefficients {self._mode_words()}."""', "",
-                "from sympy import IMPORTS", ""]
+        head = [
+            f'"""Closed form of {self.name}, generated by dynamo (dynamo closed-form --sympy) from its',
+            f'trigonometric plan; coefficients {self._mode_words()}."""',
+            "",
+            "from sympy import IMPORTS",
+            "",
+        ]
         head += [f"{v} = Symbol({x!r})" for v, x in zip(qv, self.q_names)]
         head += [f"{v} = Symbol({x + '_dot'!r})" for v, x in zip(qdv, self.q_names)]
         head += [f"q = ({', '.join(qv)},)", f"qd = ({', '.join(qdv)},)"]
@@ -510,13 +516,15 @@ class ClosedForm:
             head.append(f"{names[a]} = Symbol({a!r})")
         if self.symbolic == "base":
             for a in sorted({nm for row in self._base_rows for nm, _ in row}):
-                for f in (a.split("*") if all(x in self._params for x in a.split("*")) else [a]):
+                for f in a.split("*") if all(x in self._params for x in a.split("*")) else [a]:
                     if f not in names:
                         names[f] = _identifier(f, taken)
                         head.append(f"{names[f]} = Symbol({f!r})")
             head.append("base_parameters = {")
             for b, row in zip(self.parameter_names, self._base_rows):
-                head.append(f"    {names[b]}: " + " + ".join(f"{w!r}*{self._py_name(nm, names)}" for nm, w in row) + ",")
+                head.append(
+                    f"    {names[b]}: " + " + ".join(f"{w!r}*{self._py_name(nm, names)}" for nm, w in row) + ","
+                )
             head.append("}")
         cols = [self._py_name(x, names) for x in self.parameter_names]
 
@@ -528,7 +536,9 @@ class ClosedForm:
             kind, k, p = key
             f = [f"{qv[i]}**{e}" if e > 1 else qv[i] for i, e in enumerate(p) if e]
             if any(k):
-                arg = " + ".join(f"{ki}*{qv[i]}" if ki != 1 else qv[i] for i, ki in enumerate(k) if ki).replace("+ -", "- ")
+                arg = " + ".join(f"{ki}*{qv[i]}" if ki != 1 else qv[i] for i, ki in enumerate(k) if ki).replace(
+                    "+ -", "- "
+                )
                 f.append(f"{'cos' if kind == 'c' else 'sin'}({arg})")
             return f
 
@@ -652,43 +662,64 @@ class ClosedForm:
         ``cos(θ3 + θ4)``, ``S_{2\\bar3}`` for ``sin(θ2 − θ3)``, ``C_{33}`` for ``cos 2θ3``;
         ``digits``: significant digits of the numbers (15: the engine's values to ~1e-15)."""
         qn = [_latex_name(x) for x in self.q_names]
-        blocks = [f"\\subsection*{{Closed form of \\texttt{{{_tex_escape(self.name)}}}}}",
-                  f"Coordinates $q = ({', '.join(qn)})$. Coefficients {_tex_escape(self._mode_words())}; "
-                  "SI units. $M$ is symmetric ($M_{ji} = M_{ij}$); entries of $C$ not listed are zero. "
-                  "$C$ is the Christoffel matrix ($\\dot M - 2C$ skew-symmetric), "
-                  "$\\tau = M\\ddot q + C\\dot q + G$."]
+        blocks = [
+            f"\\subsection*{{Closed form of \\texttt{{{_tex_escape(self.name)}}}}}",
+            f"Coordinates $q = ({', '.join(qn)})$. Coefficients {_tex_escape(self._mode_words())}; "
+            "SI units. $M$ is symmetric ($M_{ji} = M_{ij}$); entries of $C$ not listed are zero. "
+            "$C$ is the Christoffel matrix ($\\dot M - 2C$ skew-symmetric), "
+            "$\\tau = M\\ddot q + C\\dot q + G$.",
+        ]
         if shorthand:
-            used = sorted({(key[0], key[1]) for key in self._all_keys() if any(key[1])},
-                          key=lambda x: _order((x[0], x[1], (0,) * self.n)))
+            used = sorted(
+                {(key[0], key[1]) for key in self._all_keys() if any(key[1])},
+                key=lambda x: _order((x[0], x[1], (0,) * self.n)),
+            )
             if used:
-                legend = [f"{_short(kind, k, self.n)} = \\{'cos' if kind == 'c' else 'sin'}({_angle(k, qn)})"
-                          for kind, k in used]
+                legend = [
+                    f"{_short(kind, k, self.n)} = \\{'cos' if kind == 'c' else 'sin'}({_angle(k, qn)})"
+                    for kind, k in used
+                ]
                 blocks.append("Shorthand:")
                 blocks.append(_align(legend, per_line=3))
         if self.symbolic:
             syms = ", ".join(f"${_latex_name(x)}$" for x in self.parameter_names)
             blocks.append(f"Parameters: {syms}.")
             if self.symbolic == "base":
-                rows = [f"{_latex_name(b)} &= " + _join([
-                    ("- " if w < 0 else "+ ") + (_latex_name(nm) if abs(w) == 1 else f"{_latex_number(abs(w), digits)} {_latex_name(nm)}")
-                    for nm, w in row]) for b, row in zip(self.parameter_names, self._base_rows)]
+                rows = [
+                    f"{_latex_name(b)} &= "
+                    + _join(
+                        [
+                            ("- " if w < 0 else "+ ")
+                            + (_latex_name(nm) if abs(w) == 1 else f"{_latex_number(abs(w), digits)} {_latex_name(nm)}")
+                            for nm, w in row
+                        ]
+                    )
+                    for b, row in zip(self.parameter_names, self._base_rows)
+                ]
                 blocks.append("\\begin{align*}\n" + " \\\\\n".join(rows) + "\n\\end{align*}")
-        fixed = ", ".join(f"${_latex_name(k)} = {_latex_number(v, digits)}$" if v >= 0 else
-                          f"${_latex_name(k)} = -{_latex_number(-v, digits)}$" for k, v in sorted(self.fixed_parameters.items()))
+        fixed = ", ".join(
+            f"${_latex_name(k)} = {_latex_number(v, digits)}$"
+            if v >= 0
+            else f"${_latex_name(k)} = -{_latex_number(-v, digits)}$"
+            for k, v in sorted(self.fixed_parameters.items())
+        )
         if fixed:
             blocks.append(f"At {fixed}.")
         entries = self._latex_atoms(shorthand, digits)
         for title, prefix in (("Mass matrix", "M"), ("Christoffel matrix", "C"), ("Gravity", "G")):
             rows = [(lhs, atoms) for lhs, atoms in entries if lhs.startswith(prefix + "_")]
             blocks.append(f"\\paragraph{{{title}.}}")
-            blocks.append("\\begin{align*}\n" + " \\\\\n".join(_broken(lhs, atoms) for lhs, atoms in rows) +
-                          "\n\\end{align*}")
+            blocks.append(
+                "\\begin{align*}\n" + " \\\\\n".join(_broken(lhs, atoms) for lhs, atoms in rows) + "\n\\end{align*}"
+            )
         body = "\n\n".join(blocks) + "\n"
         if not standalone:
             return body
-        return ("\\documentclass[10pt]{article}\n\\usepackage{amsmath}\n\\allowdisplaybreaks\n"
-                "\\setlength{\\textwidth}{16cm}\\setlength{\\oddsidemargin}{0cm}\n"
-                "\\begin{document}\n" + body + "\\end{document}\n")
+        return (
+            "\\documentclass[10pt]{article}\n\\usepackage{amsmath}\n\\allowdisplaybreaks\n"
+            "\\setlength{\\textwidth}{16cm}\\setlength{\\oddsidemargin}{0cm}\n"
+            "\\begin{document}\n" + body + "\\end{document}\n"
+        )
 
     def _all_keys(self):
         for p in self._mass:
@@ -759,12 +790,14 @@ def _latex_trig(key: Key, qn, shorthand: bool) -> str:
     kind, k, p = key
     factors = [f"{qn[i]}^{{{e}}}" if e > 1 else qn[i] for i, e in enumerate(p) if e]
     if any(k):
-        factors.append(_short(kind, k, len(k)) if shorthand else f"\\{'cos' if kind == 'c' else 'sin'}({_angle(k, qn)})")
+        factors.append(
+            _short(kind, k, len(k)) if shorthand else f"\\{'cos' if kind == 'c' else 'sin'}({_angle(k, qn)})"
+        )
     return " ".join(factors)
 
 
 def _align(items: Sequence[str], per_line: int) -> str:
-    rows = [" ,\\quad ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    rows = [" ,\\quad ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
     return "\\begin{align*}\n&" + " \\\\\n&".join(rows) + "\n\\end{align*}"
 
 
@@ -791,7 +824,7 @@ def _broken(lhs: str, atoms: List[str], width: int = 95) -> str:
         if line:
             lines.append(line)
         line = ""
-        for a in ([text] if len(text) <= width else u):
+        for a in [text] if len(text) <= width else u:
             if line and len(line) + len(a) > width:
                 lines.append(line)
                 line = a
@@ -828,8 +861,9 @@ def _c_sum(k) -> str:
 
 
 def _c_trig_name(kind: str, k) -> str:
-    return ("C" if kind == "c" else "S") + "_".join(("m" if ki < 0 else "") + str(i + 1) * abs(ki)
-                                                   for i, ki in enumerate(k) if ki)
+    return ("C" if kind == "c" else "S") + "_".join(
+        ("m" if ki < 0 else "") + str(i + 1) * abs(ki) for i, ki in enumerate(k) if ki
+    )
 
 
 def _c_factors(key: Key) -> List[str]:
@@ -845,6 +879,7 @@ def _c_factors(key: Key) -> List[str]:
 # ---------------------------------------------------------------------------
 # Building one
 # ---------------------------------------------------------------------------
+
 
 def write_text(path, text: str) -> str:
     """``text`` written to ``path`` atomically (a temporary file renamed into place: nothing
@@ -880,8 +915,9 @@ def _not_applicable(name: str, err: Exception) -> InputError:
     return InputError(f"no closed form for {name!r}: the trigonometric plan does not apply ({reason})")
 
 
-def closed_form(system, params: Optional[Mapping[str, float]] = None, *,
-                symbolic: Union[bool, str] = False) -> ClosedForm:
+def closed_form(
+    system, params: Optional[Mapping[str, float]] = None, *, symbolic: Union[bool, str] = False
+) -> ClosedForm:
     """The exact closed form of ``system``'s M, Christoffel C, G and bias.
 
     Args:
@@ -914,8 +950,10 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
         raise InputError(f"symbolic must be one of False, True, 'params', 'base', got {symbolic!r}")
     mode = "params" if symbolic is True else symbolic
     if mode and s.identification is None:
-        raise InputError(f"symbolic coefficients need the identification parameters of {s.name!r}, which it does not "
-                         "declare (System(..., identification=IdentificationSpec.from_names([...]))); use symbolic=False")
+        raise InputError(
+            f"symbolic coefficients need the identification parameters of {s.name!r}, which it does not "
+            "declare (System(..., identification=IdentificationSpec.from_names([...]))); use symbolic=False"
+        )
     checked = s.check_params(params)
     try:
         p = {k: float(v) for k, v in checked.items()}
@@ -933,14 +971,25 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
         published = p == {k: float(v) for k, v in s.params.items()}
         cache_dir = (os.environ.get(PLAN_CACHE_ENV) or None) if published else None
         with jax.ensure_compile_time_eval():
-            c = trigpoly.checked_coefficients(tp, s.lagrangian, {k: np.asarray(v, np.float64) for k, v in p.items()},
-                                              name=repr(s.name), cache_dir=cache_dir)
+            c = trigpoly.checked_coefficients(
+                tp,
+                s.lagrangian,
+                {k: np.asarray(v, np.float64) for k, v in p.items()},
+                name=repr(s.name),
+                cache_dir=cache_dir,
+            )
         coef = np.asarray(c, float)[:, None]
         names: Tuple[str, ...] = ()
         values: Tuple[float, ...] = ()
         fixed = dict(p)
     else:
-        c0, K, pi_star, steps = _affine_map(tp, s, p)
+        try:
+            c0, K, pi_star, steps = coefficient_map(s, param_items(p))
+        except InputError:
+            raise InputError(
+                f"the closed form's coefficients of {s.name!r} are not affine in its identification "
+                "parameters; use symbolic=False"
+            ) from None
         spec_names = tuple(s.identification.names)
         used = [j for j in range(K.shape[1]) if np.any(K[:, j])]
         if mode == "params":
@@ -949,8 +998,6 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
             values = tuple(float(pi_star[j]) for j in used)
             col_steps = steps[used]
         else:
-            from dynamo._identify import base_parameters
-
             is_v_const = np.array([e == n_m and not any(m) for e, m in tp.terms])
             Kb = np.where(is_v_const[:, None], 0.0, K)  # V's constant enters no torque
             bp = base_parameters(Kb, spec_names)
@@ -963,8 +1010,9 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
             base_rows = []
             for r, i in enumerate(bp.independent):
                 row = [(spec_names[i], 1.0)]
-                row += [(spec_names[d], float(bp.K[r, jj])) for jj, d in enumerate(bp.dependent)
-                        if abs(bp.K[r, jj]) > 1e-10]
+                row += [
+                    (spec_names[d], float(bp.K[r, jj])) for jj, d in enumerate(bp.dependent) if abs(bp.K[r, jj]) > 1e-10
+                ]
                 base_rows.append(tuple(row))
             base_rows = tuple(base_rows)
         pi_names = set(spec_names)
@@ -980,7 +1028,7 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
         ref = np.abs(coef[rows] @ at).max()  # the largest coefficient at the parameters
         tol = np.abs(coef[rows]).max(axis=0)
         tol[0] = max(tol[0], ref)
-        if mode:  # a column's rounding is that of the coefficients at its step (_affine_map)
+        if mode:  # a column's rounding is that of the coefficients at its step (coefficient_map)
             tol[1:] = np.maximum(tol[1:], ref / col_steps)
         tols.append(_DROP * tol)
     tol_m, tol_v = tols
@@ -1016,8 +1064,20 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
             b[(-1, -1)] = gravity[i]
         bias.append(b)
     return ClosedForm(
-        name=s.name, q_names=tuple(s.q_names), periodic=tuple(tp.periodic), symbolic=mode, parameter_names=names,
-        parameter_values=values, fixed_parameters=fixed, base_parameters={
-            b: _combination(row) for b, row in zip(names, base_rows)} if base_rows else {},
-        n_plan_terms=tp.n_terms, _mass=mass, _potential=potential, _christoffel=tuple(christoffel),
-        _gravity=gravity, _bias=tuple(bias), _params=dict(p), _base_rows=base_rows)
+        name=s.name,
+        q_names=tuple(s.q_names),
+        periodic=tuple(tp.periodic),
+        symbolic=mode,
+        parameter_names=names,
+        parameter_values=values,
+        fixed_parameters=fixed,
+        base_parameters={b: _combination(row) for b, row in zip(names, base_rows)} if base_rows else {},
+        n_plan_terms=tp.n_terms,
+        _mass=mass,
+        _potential=potential,
+        _christoffel=tuple(christoffel),
+        _gravity=gravity,
+        _bias=tuple(bias),
+        _params=dict(p),
+        _base_rows=base_rows,
+    )

@@ -40,8 +40,16 @@ __all__ = ["CompiledDynamics", "batched", "compiled", "evaluate", "LAYOUTS", "st
 
 LAYOUTS = ("batch_first", "batch_last")
 
-_QUANTITIES = ("mass_matrix", "bias", "gravity", "coriolis_matrix", "forward_dynamics", "inverse_dynamics",
-               "energy", "mass_matrix_and_bias")
+_QUANTITIES = (
+    "mass_matrix",
+    "bias",
+    "gravity",
+    "coriolis_matrix",
+    "forward_dynamics",
+    "inverse_dynamics",
+    "energy",
+    "mass_matrix_and_bias",
+)
 
 
 class _ModelGone(RuntimeError):
@@ -51,8 +59,12 @@ class _ModelGone(RuntimeError):
 def warn_float32(dtype) -> None:
     """Warn (once per call site, Python's default filter) when float64 input is computed in
     float32 because ``jax_enable_x64`` is off."""
-    warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
-                  "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=user_stacklevel())
+    warnings.warn(
+        "dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
+        "jax.config.update('jax_enable_x64', True) first",
+        UserWarning,
+        stacklevel=user_stacklevel(),
+    )
 
 
 def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
@@ -87,8 +99,11 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
         axis = 0 if layout == "batch_last" else -1
         if a.ndim < 1 or a.shape[axis] != size or (layout == "batch_last" and a.ndim > 2):
             want = f"({size},) or ({size}, B)" if layout == "batch_last" else f"({size},) or (..., {size})"
-            what = (f"n = {size} coordinates {', '.join(s.q_names)}" if size == s.n_dof and name != "u"
-                    else f"{size} entries")
+            what = (
+                f"n = {size} coordinates {', '.join(s.q_names)}"
+                if size == s.n_dof and name != "u"
+                else f"{size} entries"
+            )
             raise InputError(f"{name} must have shape {want} ({layout}; {what}), got {tuple(a.shape)}")
         if is_concrete(a):
             host = np.asarray(a)
@@ -106,8 +121,16 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
     return out, dtype
 
 
-def evaluate(model, quantity: str, named, params=None, form: Union[str, Form] = "auto", *,
-             layout: str = "batch_first", forward_dynamics_only: bool = False):
+def evaluate(
+    model,
+    quantity: str,
+    named,
+    params=None,
+    form: Union[str, Form] = "auto",
+    *,
+    layout: str = "batch_first",
+    forward_dynamics_only: bool = False,
+):
     """Check the states ``named`` (see :func:`state_arrays`), pick the compiled dynamics of
     their dtype and ``form`` and run the program of ``quantity``: the path of every
     ``System`` method and :mod:`dynamo.fast` call."""
@@ -134,6 +157,7 @@ def batched(fn, form: Form, model, layout: str, ndim: int, uses_forces: bool = T
         return fn
     native = form.native_batch_last and (not uses_forces or not form.applies_forces or elementwise_forces(model))
     if layout == "batch_first":
+
         def flat(*xs):  # any leading batch shape: flattened to one axis, restored after
             lead = xs[0].shape[:-1]
             flat_xs = [x.reshape((-1, x.shape[-1])) for x in xs]
@@ -294,7 +318,8 @@ def _program(model_ref, form: Form, quantity: str, layout: str):
             if chain_of(model) is not None and form.gives_mass_matrix and not isinstance(form, Engine):
                 # a rigid tree: the Christoffel C from the form's M (no derivative of L)
                 return lambda q, qd: christoffel_from_mass_matrix(
-                    lambda q_: form.mass_matrix_and_bias(model, data, q_, jnp.zeros_like(q_))[0], q, qd), None
+                    lambda q_: form.mass_matrix_and_bias(model, data, q_, jnp.zeros_like(q_))[0], q, qd
+                ), None
             return lambda q, qd: engine.coriolis_matrix(L, q, qd, data.params), None
         return lambda q, qd: engine.energy(L, q, qd, data.params), None  # energy
 
@@ -323,8 +348,9 @@ _RESOLVED: "weakref.WeakKeyDictionary[Any, dict]" = weakref.WeakKeyDictionary()
 _CACHE_LOCK = threading.Lock()
 
 
-def compiled(model, form: Union[str, Form] = "auto", dtype=None, *, forward_dynamics_only: bool = False,
-             traced: bool = False) -> CompiledDynamics:
+def compiled(
+    model, form: Union[str, Form] = "auto", dtype=None, *, forward_dynamics_only: bool = False, traced: bool = False
+) -> CompiledDynamics:
     """The :class:`CompiledDynamics` of ``model`` in ``form`` and ``dtype`` (one object per
     triple, kept while the model lives).
 

@@ -36,10 +36,24 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["FORMS", "LAYOUTS", "PLAN_CACHE_ENV", "default_plan_cache", "dynamics", "mass_matrix",
-           "inverse_dynamics", "inverse_dynamics_function", "forward_dynamics", "rollout", "rollout_function",
-           "trig_plan", "batched", "rollout_program", "sharded_forward_dynamics_program",
-           "sharded_rollout_program"]
+__all__ = [
+    "FORMS",
+    "LAYOUTS",
+    "PLAN_CACHE_ENV",
+    "default_plan_cache",
+    "dynamics",
+    "mass_matrix",
+    "inverse_dynamics",
+    "inverse_dynamics_function",
+    "forward_dynamics",
+    "rollout",
+    "rollout_function",
+    "trig_plan",
+    "batched",
+    "rollout_program",
+    "sharded_forward_dynamics_program",
+    "sharded_rollout_program",
+]
 
 #: the form names ``form=`` accepts (an alias of :data:`dynamo.forms.FORM_NAMES`)
 FORMS = FORM_NAMES
@@ -111,28 +125,38 @@ def _check_devices(devices, ndim, layout):
         raise InputError(f"devices= shards a batch: give states of shape {want}, got a single state")
 
 
-def forward_dynamics(model, q, qd, u, params=None, *, form="auto", layout: str = "batch_first",
-                     devices: Devices = None):
+def forward_dynamics(
+    model, q, qd, u, params=None, *, form="auto", layout: str = "batch_first", devices: Devices = None
+):
     """``q̈ = M⁻¹ (Q − b)`` (rad/s²), ``u`` the generalized force (or the system's input,
     through its input map; the jacobian and aba forms take τ and have no passive force).
     Shapes: as ``q``. ``devices``: split a ``(B, n)`` batch over devices, as in :func:`rollout`."""
     if devices is None:
-        return evaluate(model, "forward_dynamics", (("q", q), ("qd", qd), ("u", u)), params, form, layout=layout,
-                        forward_dynamics_only=True)
+        return evaluate(
+            model,
+            "forward_dynamics",
+            (("q", q), ("qd", qd), ("u", u)),
+            params,
+            form,
+            layout=layout,
+            forward_dynamics_only=True,
+        )
     (q, qd, u), dtype = state_arrays(model, layout, ("q", q), ("qd", qd), ("u", u))
     _check_devices(devices, np.ndim(q), layout)
     dyn = compiled(model, form, dtype, forward_dynamics_only=True, traced=_traced(params))
     data = dyn.prepare(params)
     args = (q, qd, u) if layout == "batch_first" else (q.T, qd.T, u.T)
     args = tuple(jnp.asarray(a, dtype) for a in args)
-    out = shard_batched(sharded_forward_dynamics_program(model, dyn.form, layout), (data,) + args,
-                        (False, True, True, True), devices)
+    out = shard_batched(
+        sharded_forward_dynamics_program(model, dyn.form, layout), (data,) + args, (False, True, True, True), devices
+    )
     return out.T if layout == "batch_last" else out
 
 
 # ---------------------------------------------------------------------------
 # RK4 rollouts
 # ---------------------------------------------------------------------------
+
 
 def rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: bool, save: bool, ndim: int):
     """The pure passive RK4 rollout ``(data, x0, dt) -> (x_T, xs or None)`` of ``model`` in
@@ -146,9 +170,11 @@ def rollout_program(model, form: Form, layout: str, steps: int, unroll_stages: b
             return batched(one, form, model, layout, ndim)(q, qd)
 
         if layout == "batch_last" or ndim == 1:
+
             def vf(t, x):
                 return jnp.concatenate([x[n:], acc(x[:n], x[n:])], axis=0)
         else:
+
             def vf(t, x):
                 return jnp.concatenate([x[:, n:], acc(x[:, :n], x[:, n:])], axis=1)
 
@@ -181,9 +207,20 @@ def sharded_rollout_program(model, form: Form, layout: str, steps: int, unroll_s
     return fn
 
 
-def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
-            layout: str = "batch_first", unroll_stages: bool = False, save: bool = False,
-            devices: Devices = None):
+def rollout(
+    model,
+    q0,
+    qd0,
+    *,
+    dt: float,
+    steps: int,
+    params=None,
+    form="auto",
+    layout: str = "batch_first",
+    unroll_stages: bool = False,
+    save: bool = False,
+    devices: Devices = None,
+):
     """Passive (``u = 0``) classical RK4 rollout of ``steps`` steps of ``dt`` s: a thin alias of
     :func:`dynamo.simulate` (the one rollout) that keeps this module's form choice
     (``"auto"``: :func:`dynamo.forms.auto`) and returns the final state.
@@ -217,9 +254,20 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
     ndim = np.ndim(q0)
     _check_devices(devices, ndim, layout)
     form = resolve(model, form, forward_dynamics_only=True, traced=_traced(params))
-    traj = simulate(model, q0, qd0, dt=dt, steps=int(steps), params=params, form=form, layout=layout,
-                    unroll_stages=bool(unroll_stages), save_every=1 if save else int(steps), devices=devices,
-                    check_finite=False)
+    traj = simulate(
+        model,
+        q0,
+        qd0,
+        dt=dt,
+        steps=int(steps),
+        params=params,
+        form=form,
+        layout=layout,
+        unroll_stages=bool(unroll_stages),
+        save_every=1 if save else int(steps),
+        devices=devices,
+        check_finite=False,
+    )
     if ndim == 1 or layout == "batch_last":  # (T, n) or (T, n, B)
         qT, qdT = traj.q[-1], traj.qd[-1]
         trajs = (traj.q[1:], traj.qd[1:])
@@ -229,8 +277,7 @@ def rollout(model, q0, qd0, *, dt: float, steps: int, params=None, form="auto",
     return (qT, qdT) + (trajs if save else ())
 
 
-def rollout_function(model, *, steps: int, form="auto", layout: str = "batch_first",
-                     unroll_stages: bool = False):
+def rollout_function(model, *, steps: int, form="auto", layout: str = "batch_first", unroll_stages: bool = False):
     """The unjitted pure rollout ``(params, x0, dt) -> (x_T, None)`` behind :func:`rollout`,
     for composing under ``jax.grad``/``jit`` (``x0 = concat(q0, qd0)`` on the state axis of a
     ``(B, 2n)`` or ``(2n, B)`` stack; params a full dict of arrays, traced or not)."""
@@ -241,4 +288,3 @@ def rollout_function(model, *, steps: int, form="auto", layout: str = "batch_fir
         return run(form.prepare(model, dict(params)), x0, dt)
 
     return fn
-

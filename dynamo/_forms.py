@@ -42,10 +42,28 @@ from dynamo.systems.serial_arm import SerialArm
 
 Array = jax.Array
 
-__all__ = ["Form", "FormData", "Engine", "Linearized", "Jacobian", "ArticulatedBody", "Trigonometric",
-           "FORM_NAMES", "get", "auto", "chain_of", "system_of", "elementwise_forces", "trig_plan", "PLAN_CACHE_ENV", "default_plan_cache",
-           "AUTO_TRIG_MAX_SAMPLES", "AUTO_TRIG_TRACED_MAX_TERMS", "AUTO_TRIG_TRACED_MAX_SAMPLES",
-           "AUTO_TRIG_COMPACT_ABOVE_TERMS"]
+__all__ = [
+    "Form",
+    "FormData",
+    "Engine",
+    "Linearized",
+    "Jacobian",
+    "ArticulatedBody",
+    "Trigonometric",
+    "FORM_NAMES",
+    "get",
+    "auto",
+    "chain_of",
+    "system_of",
+    "elementwise_forces",
+    "trig_plan",
+    "PLAN_CACHE_ENV",
+    "default_plan_cache",
+    "AUTO_TRIG_MAX_SAMPLES",
+    "AUTO_TRIG_TRACED_MAX_TERMS",
+    "AUTO_TRIG_TRACED_MAX_SAMPLES",
+    "AUTO_TRIG_COMPACT_ABOVE_TERMS",
+]
 
 
 def system_of(model) -> System:
@@ -154,8 +172,10 @@ class Linearized(Form):
 
 def _need_chain(form: Form, model) -> None:
     if chain_of(model) is None:
-        raise InputError(f"form {form.name!r} needs a rigid-body tree (a SerialArm, or a System read from URDF/MJCF); "
-                         f"{system_of(model).name!r} is a Lagrangian only: use 'linearized'")
+        raise InputError(
+            f"form {form.name!r} needs a rigid-body tree (a SerialArm, or a System read from URDF/MJCF); "
+            f"{system_of(model).name!r} is a Lagrangian only: use 'linearized'"
+        )
 
 
 def elementwise_forces(model) -> bool:
@@ -277,8 +297,7 @@ def trig_plan(model) -> trigpoly.TrigPlan:
         if kept is not None:
             return kept
     with jax.ensure_compile_time_eval():  # concrete work, also when first called under a user's jit
-        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name), cache_dir=cache_dir,
-                             key=key)
+        return trigpoly.plan(s.lagrangian, s.n_dof, dict(s.params), name=repr(s.name), cache_dir=cache_dir, key=key)
 
 
 @per_model(64)
@@ -328,13 +347,14 @@ class Trigonometric(Form):
         return FormData(params, trigpoly.coefficients(trig_plan(model), system_of(model).lagrangian, params))
 
     def mass_matrix_and_bias(self, model, data, q, qd):
-        return trigpoly.dynamics(trig_plan(model), jnp.asarray(data.coefficients, q.dtype), q, qd,
-                                 compact=self.compact)
+        return trigpoly.dynamics(trig_plan(model), jnp.asarray(data.coefficients, q.dtype), q, qd, compact=self.compact)
 
 
 #: the forms by name (what ``form="..."`` accepts besides ``"auto"`` and a Form object)
-_BY_NAME = {f.name: f for f in (Engine(), Linearized(), Jacobian(), ArticulatedBody(), Trigonometric(),
-                                Trigonometric(compact=True))}
+_BY_NAME = {
+    f.name: f
+    for f in (Engine(), Linearized(), Jacobian(), ArticulatedBody(), Trigonometric(), Trigonometric(compact=True))
+}
 FORM_NAMES = ("auto",) + tuple(_BY_NAME)
 
 
@@ -370,20 +390,25 @@ AUTO_TRIG_COMPACT_ABOVE_TERMS = 64
 def _lagrangian_choice(model) -> Tuple[Form, str]:
     n = system_of(model).n_dof
     if trigpoly.max_grid_samples(n) > AUTO_TRIG_MAX_SAMPLES:
-        return Linearized(), (f"{n} coordinates: the trigonometric plan's grid would exceed "
-                              f"{AUTO_TRIG_MAX_SAMPLES} samples, so it is not tried")
+        return Linearized(), (
+            f"{n} coordinates: the trigonometric plan's grid would exceed "
+            f"{AUTO_TRIG_MAX_SAMPLES} samples, so it is not tried"
+        )
     try:
         tp = trig_plan(model)
     except InputError as err:
         return Linearized(), f"the trigonometric form does not apply ({err})"
     if tp.n_terms > AUTO_TRIG_COMPACT_ABOVE_TERMS:
-        return Trigonometric(compact=True), (f"M and V are trigonometric polynomials ({tp.n_terms} terms, more "
-                                             f"than {AUTO_TRIG_COMPACT_ABOVE_TERMS}: the compact program)")
+        return Trigonometric(compact=True), (
+            f"M and V are trigonometric polynomials ({tp.n_terms} terms, more "
+            f"than {AUTO_TRIG_COMPACT_ABOVE_TERMS}: the compact program)"
+        )
     return Trigonometric(), f"M and V are trigonometric polynomials ({tp.n_terms} terms, written out)"
 
 
-def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
-         explain: bool = False) -> Union[Form, Tuple[Form, str]]:
+def auto(
+    model, *, forward_dynamics_only: bool = False, traced: bool = False, explain: bool = False
+) -> Union[Form, Tuple[Form, str]]:
     """The form ``form="auto"`` stands for.
 
     * a rigid-body tree (a ``SerialArm``, or a System read from MJCF or URDF):
@@ -402,20 +427,35 @@ def auto(model, *, forward_dynamics_only: bool = False, traced: bool = False,
     ``explain=True`` returns ``(form, reason)``, the reason one line of text.
     """
     if chain_of(model) is not None:
-        form, why = ArticulatedBody(), ("a rigid-body tree: the articulated-body algorithm for q̈" if forward_dynamics_only
-                                        else "a rigid-body tree: M by the composite-rigid-body algorithm, the bias "
-                                             "by Newton–Euler")
+        form, why = (
+            ArticulatedBody(),
+            (
+                "a rigid-body tree: the articulated-body algorithm for q̈"
+                if forward_dynamics_only
+                else "a rigid-body tree: M by the composite-rigid-body algorithm, the bias by Newton–Euler"
+            ),
+        )
     else:
         n = system_of(model).n_dof
         if traced and trigpoly.max_grid_samples(n) > AUTO_TRIG_TRACED_MAX_SAMPLES:
-            form, why = Linearized(), (f"traced parameters and {n} coordinates: the trigonometric plan's "
-                                       "grid is too large to sample in the graph")
+            form, why = (
+                Linearized(),
+                (
+                    f"traced parameters and {n} coordinates: the trigonometric plan's "
+                    "grid is too large to sample in the graph"
+                ),
+            )
         else:
             form, why = _lagrangian_choice(model)
             if traced and isinstance(form, Trigonometric) and trig_plan(model).n_terms > AUTO_TRIG_TRACED_MAX_TERMS:
-                form, why = Linearized(), (f"traced parameters and {trig_plan(model).n_terms} trigonometric terms "
-                                           f"(more than {AUTO_TRIG_TRACED_MAX_TERMS}): sampled in the graph "
-                                           "they would dominate the compile")
+                form, why = (
+                    Linearized(),
+                    (
+                        f"traced parameters and {trig_plan(model).n_terms} trigonometric terms "
+                        f"(more than {AUTO_TRIG_TRACED_MAX_TERMS}): sampled in the graph "
+                        "they would dominate the compile"
+                    ),
+                )
     return (form, why) if explain else form
 
 

@@ -59,8 +59,10 @@ __all__ = [
 
 def _spec(system: System) -> IdentificationSpec:
     if not isinstance(system, System):
-        raise InputError(f"identification needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
-                         "dynamo.System(L, q_names=(...), params={...}, identification=...)")
+        raise InputError(
+            f"identification needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
+            "dynamo.System(L, q_names=(...), params={...}, identification=...)"
+        )
     if system.identification is None:
         raise ParameterError(f"system {system.name!r} declares no identification parameters")
     return system.identification
@@ -93,25 +95,77 @@ def true_pi(system: System, params: Optional[Mapping] = None) -> Array:
     return _spec(system).from_params(system.check_params(params))
 
 
+class CoefficientMap(NamedTuple):
+    """The trigonometric coefficients as the affine function of π they are,
+    ``c(π) = c0 + K π`` (at the other parameters held fixed).
+
+    Attributes:
+      c0: ``(T,)`` the coefficients at π = 0.
+      K: ``(T, p)`` their derivative with respect to π.
+      pi: ``(p,)`` π at the given parameters (the point the differences were taken about).
+      steps: ``(p,)`` the difference step of each column (its rounding is that of the
+        coefficients divided by the step).
+    """
+
+    c0: np.ndarray
+    K: np.ndarray
+    pi: np.ndarray
+    steps: np.ndarray
+
+
+AFFINE_RTOL = 1e-10  # c0 + K π against the coefficients at a random π, relative to their largest
+_AFFINE_RTOL_FLOAT32 = 1e-4  # float32 coefficients: ~1e-7 rounding, divided by the steps
+
+
+def coefficient_map(system: System, items) -> CoefficientMap:
+    """:class:`CoefficientMap` of ``system``'s trigonometric plan at the other parameters
+    ``items`` (concrete, sorted ``(name, value)`` pairs, π's own values included: the
+    differences are taken about π there, with steps sized so that each column is resolved
+    to rounding; about π = 0 a parametrization such as a first moment over a mass would
+    divide by zero). Checked at a random π: an InputError where the coefficients are not
+    affine in π."""
+    return _coefficient_map(system, items, np.float64 if jax.config.jax_enable_x64 else np.float32)
+
+
 @per_model(32)
-def _coefficient_map(system: System, items) -> Tuple[np.ndarray, np.ndarray]:
-    """``(c0 (T,), K (T, p))``: the trigonometric coefficients as the affine function of π
-    they are, ``c(π) = c0 + K π``, at the other parameters ``items`` (concrete, sorted
-    ``(name, value)`` pairs). p + 1 evaluations of the cached concrete sampler: c(0) and
-    c(e_j) − c(0)."""
+def _coefficient_map(system: System, items, dtype) -> CoefficientMap:
     spec, tp = _spec(system), trig_plan(system)
     params = dict(items)
-    dtype = np.float64 if jax.config.jax_enable_x64 else np.float32
-    p = len(spec.names)
 
     def coef(pi):
         full = spec.to_params(jnp.asarray(pi, dtype), params)
-        return np.asarray(trigpoly.coefficients(tp, system.lagrangian, {k: np.asarray(v, dtype) for k, v in full.items()}))
+        return np.asarray(
+            trigpoly.coefficients(tp, system.lagrangian, {k: np.asarray(v, dtype) for k, v in full.items()}), float
+        )
 
     with jax.ensure_compile_time_eval():  # concrete work, also when first called under a jit
-        c0 = coef(np.zeros(p))
-        K = np.stack([coef(e) - c0 for e in np.eye(p)], axis=1)
-    return c0, K
+        pi_star = np.asarray(spec.from_params(params), float)
+        c_star = coef(pi_star)
+        scale_c = max(np.abs(c_star).max(), 1e-300)
+        typical = max(np.abs(pi_star).max(), 1.0)
+        p = len(pi_star)
+        K, steps = np.zeros((len(c_star), p)), np.zeros(p)
+        for j in range(p):
+            step = max(abs(pi_star[j]), 1e-3 * typical)
+            for _ in range(2):  # a second pass where the first step moved c too little to resolve K_j
+                e = pi_star.copy()
+                e[j] += step
+                K[:, j] = (coef(e) - c_star) / step
+                size = np.abs(K[:, j]).max() * step
+                if size == 0.0 or size >= 1e-2 * scale_c:
+                    break
+                step = scale_c / np.abs(K[:, j]).max()
+            steps[j] = step
+        c0 = c_star - K @ pi_star
+        rng = np.random.default_rng(0)
+        pi_test = pi_star * (1 + 0.3 * rng.uniform(-1, 1, p)) + 0.01 * typical * rng.uniform(-1, 1, p) * (pi_star == 0)
+        ref = coef(pi_test)
+    rtol = AFFINE_RTOL if dtype == np.float64 else _AFFINE_RTOL_FLOAT32
+    if np.abs(c0 + K @ pi_test - ref).max() > rtol * max(np.abs(ref).max(), 1e-300):
+        raise InputError(
+            f"the trigonometric coefficients of {system.name!r} are not affine in its identification parameters"
+        )
+    return CoefficientMap(c0, K, pi_star, steps)
 
 
 def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> Array:
@@ -123,7 +177,7 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
 
     Where the trigonometric form applies (:func:`regressor_form`) and ``params`` are
     concrete, ``Y = (∂τ/∂c) K`` with the coefficients' affine map ``c = c0 + K π``
-    (:func:`_coefficient_map`, once per parameter set) and τ linear in c: no derivative
+    (:func:`coefficient_map`, once per parameter set) and τ linear in c: no derivative
     of L is compiled at all. Otherwise ``jax.jacfwd`` of τ(π).
     """
     raw = params
@@ -133,10 +187,11 @@ def regressor(system: System, q, qd, qdd, params: Optional[Mapping] = None) -> A
     raw = system.params if raw is None else raw
     if isinstance(form, Trigonometric) and is_concrete_tree(raw) and not any(np.ndim(v) for v in raw.values()):
         dtype = jnp.result_type(q)
-        c0, K = _coefficient_map(system, param_items(raw))
+        c0, K = coefficient_map(system, param_items(raw))[:2]
         p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
         Y = jax.jacfwd(lambda c: form.inverse_dynamics(system, FormData(p, c), q, qd, qdd))(
-            jnp.asarray(c0, dtype)) @ jnp.asarray(K, dtype)
+            jnp.asarray(c0, dtype)
+        ) @ jnp.asarray(K, dtype)
         if system.force is not None:  # −∂(passive force)/∂π
             pi = spec.from_params(params).astype(dtype)
             Y = Y - jax.jacfwd(lambda v: system.force(q, qd, spec.to_params(v, p)))(pi)
@@ -278,8 +333,7 @@ def base_parameters(Y, names: Sequence[str], tolerance: float = 1e-9) -> BasePar
     order = np.argsort(independent)
     independent, K = independent[order], K[order]
     singular_values = np.linalg.svd(Ys, compute_uv=False)
-    return BaseParameters(tuple(names), rank, independent, dependent,
-                          K, singular_values, tolerance)
+    return BaseParameters(tuple(names), rank, independent, dependent, K, singular_values, tolerance)
 
 
 class LeastSquaresResult(NamedTuple):
@@ -308,14 +362,16 @@ def least_squares(Y_base: Array, tau: Array, weights: Optional[Array] = None) ->
     dof = jnp.maximum(A.shape[0] - A.shape[1], 1)
     sigma2 = jnp.sum(resid**2) / dof
     cov = (Vt.T / s**2) @ Vt * sigma2
-    return LeastSquaresResult(beta, jnp.sqrt(jnp.diag(cov)), jnp.sqrt(jnp.mean((Y_base @ beta - tau) ** 2)), s[0] / s[-1])
+    return LeastSquaresResult(
+        beta, jnp.sqrt(jnp.diag(cov)), jnp.sqrt(jnp.mean((Y_base @ beta - tau) ** 2)), s[0] / s[-1]
+    )
 
 
 def _savgol_coefficients(half_window: int, order: int) -> np.ndarray:
     """``(3, 2h+1)`` kernels for the value, 1st and 2nd derivative (per sample²) at the centre."""
     x = np.arange(-half_window, half_window + 1, dtype=float)
     V = np.vander(x, order + 1, increasing=True)  # columns x^0 .. x^order
-    pinv = np.linalg.pinv(V)                        # (order+1, 2h+1)
+    pinv = np.linalg.pinv(V)  # (order+1, 2h+1)
     return np.stack([pinv[0], pinv[1], 2.0 * pinv[2]])
 
 
@@ -347,8 +403,8 @@ def fourier_trajectory(coeffs: Array, q_offset: Array, omega: float, t: Array):
     a, b = coeffs[0], coeffs[1]
     K = a.shape[-1]
     k = jnp.arange(1, K + 1, dtype=a.dtype)
-    wk = omega * k                                  # (K,)
-    arg = t[:, None] * wk[None, :]                   # (T, K)
+    wk = omega * k  # (K,)
+    arg = t[:, None] * wk[None, :]  # (T, K)
     s, c = jnp.sin(arg), jnp.cos(arg)
     q = q_offset[None, :] + s @ (a / wk).T - c @ (b / wk).T
     qd = c @ a.T + s @ b.T
@@ -433,8 +489,9 @@ def simulation_error_fit(
         return (1.0 - frac) * u[i] + frac * u[i + 1]
 
     def rollout(params, q0, v0, u):
-        return simulate(system, q0, v0, dt=dt, steps=T - 1, params=params, policy=interp,
-                        policy_params=u, check_finite=False).q
+        return simulate(
+            system, q0, v0, dt=dt, steps=T - 1, params=params, policy=interp, policy_params=u, check_finite=False
+        ).q
 
     def loss(variables):
         theta, v0 = variables

@@ -53,8 +53,18 @@ from dynamo._core.memo import per_model, weak
 from dynamo._core.optim import minimize
 from dynamo.errors import InputError
 
-__all__ = ["FIT_TERMS", "read_log", "from_log", "LogIdentification", "excite", "write_trajectory_csv",
-           "load_robot", "structural_base", "regressor_rows", "write_log_csv"]
+__all__ = [
+    "FIT_TERMS",
+    "read_log",
+    "from_log",
+    "LogIdentification",
+    "excite",
+    "write_trajectory_csv",
+    "load_robot",
+    "structural_base",
+    "regressor_rows",
+    "write_log_csv",
+]
 
 #: the parameter groups ``fit=`` may name
 FIT_TERMS = ("inertial", "armature", "viscous", "coulomb", "offset")
@@ -66,6 +76,7 @@ _CHUNK = 1024  # samples per compiled regressor call (one compilation for any lo
 # the robot
 # ---------------------------------------------------------------------------------------
 
+
 def load_robot(robot):
     """A System from a URDF/MJCF path, a registered name, or a System (passed through)."""
     from dynamo import systems
@@ -74,8 +85,9 @@ def load_robot(robot):
     if isinstance(robot, System):
         return robot
     if not isinstance(robot, (str, os.PathLike)):
-        raise InputError(f"robot must be a URDF/MJCF path, a registered name or a dynamo.System, got "
-                         f"{type(robot).__name__}")
+        raise InputError(
+            f"robot must be a URDF/MJCF path, a registered name or a dynamo.System, got {type(robot).__name__}"
+        )
     s = str(robot)
     if os.path.isfile(s):  # one System per file version: its compiled programs are reused
         st = os.stat(s)
@@ -104,8 +116,10 @@ def _tree(system):
 
     tree = system.chain
     if not isinstance(tree, RigidTree) or tuple(tree.joint_names) != tuple(system.q_names):
-        raise InputError(f"system {system.name!r} is not a rigid tree read from a URDF/MJCF file (identification "
-                         "from a log needs one: dynamo.systems.from_urdf / from_mjcf)")
+        raise InputError(
+            f"system {system.name!r} is not a rigid tree read from a URDF/MJCF file (identification "
+            "from a log needs one: dynamo.systems.from_urdf / from_mjcf)"
+        )
     return tree
 
 
@@ -160,7 +174,7 @@ def regressor_rows(system, q, qd, qdd) -> np.ndarray:
     for s in range(0, N, _CHUNK):
         e = min(s + _CHUNK, N)
         pad = _CHUNK - (e - s)
-        block = [np.concatenate([x[s:e], np.repeat(x[e - 1:e], pad, axis=0)]) for x in (q, qd, qdd)]
+        block = [np.concatenate([x[s:e], np.repeat(x[e - 1 : e], pad, axis=0)]) for x in (q, qd, qdd)]
         out.append(np.asarray(fn(*block))[: (e - s) * n])
     Y = np.concatenate(out)
     return np.concatenate([Y, np.tile(np.eye(n), (N, 1))], axis=1)
@@ -194,6 +208,7 @@ def structural_base(system, fit, tolerance: float = 1e-9, states: int = 1024, se
 # reading and checking a log
 # ---------------------------------------------------------------------------------------
 
+
 def _read_csv(path: str) -> Dict[str, np.ndarray]:
     with open(path, encoding="utf-8") as f:
         lines = f.read().splitlines()
@@ -213,14 +228,14 @@ def _read_csv(path: str) -> Dict[str, np.ndarray]:
             continue
         cells = line.split(",")
         if len(cells) != len(header):
-            raise InputError(f"log {path!r}: row {i} (line {i + 2}) has {len(cells)} values, the header "
-                             f"{len(header)}")
+            raise InputError(f"log {path!r}: row {i} (line {i + 2}) has {len(cells)} values, the header {len(header)}")
         try:
             rows.append([float(c) if c.strip() else math.nan for c in cells])
         except ValueError:
             bad = next(k for k, c in enumerate(cells) if not _is_float(c))
-            raise InputError(f"log {path!r}: column {header[bad]!r} row {i} (line {i + 2}) is not a number: "
-                             f"{cells[bad].strip()!r}") from None
+            raise InputError(
+                f"log {path!r}: column {header[bad]!r} row {i} (line {i + 2}) is not a number: {cells[bad].strip()!r}"
+            ) from None
     data = np.array(rows, float).reshape(-1, len(header))
     return {h: data[:, k] for k, h in enumerate(header)}
 
@@ -267,10 +282,10 @@ def read_log(log, q_names: Sequence[str], joint_types: Optional[Sequence[str]] =
         missing = [c for c in names if c not in cols]
         if missing and (required or len(missing) < n):
             if not required:
-                raise InputError(f"{where}: has {prefix}_ columns for some joints but lacks "
-                                 f"{', '.join(missing)} (give all or none)")
-            raise InputError(f"{where} lacks column(s) {', '.join(missing)} (the robot's joints: "
-                             f"{', '.join(q_names)})")
+                raise InputError(
+                    f"{where}: has {prefix}_ columns for some joints but lacks {', '.join(missing)} (give all or none)"
+                )
+            raise InputError(f"{where} lacks column(s) {', '.join(missing)} (the robot's joints: {', '.join(q_names)})")
         if missing:
             return None, names
         a = np.stack([np.asarray(cols[c], float).reshape(-1) for c in names], axis=1)
@@ -288,25 +303,29 @@ def read_log(log, q_names: Sequence[str], joint_types: Optional[Sequence[str]] =
         bad = ~np.isfinite(a)
         if bad.any():
             r, c = np.argwhere(bad)[0]
-            raise InputError(f"{where}: column {names[c]!r} is {a[r, c]} at row {r} "
-                             f"({int(bad.sum())} non-finite value(s) in all)")
+            raise InputError(
+                f"{where}: column {names[c]!r} is {a[r, c]} at row {r} ({int(bad.sum())} non-finite value(s) in all)"
+            )
     if N < 2:
         raise InputError(f"{where} has {N} row(s); a log needs many samples")
     d = np.diff(t)
     if np.any(d <= 0):
         r = int(np.argmax(d <= 0)) + 1
-        raise InputError(f"{where}: column 't' is not increasing at row {r} (t = {t[r]:.6g} s after "
-                         f"{t[r - 1]:.6g} s)")
+        raise InputError(f"{where}: column 't' is not increasing at row {r} (t = {t[r]:.6g} s after {t[r - 1]:.6g} s)")
     types = joint_types or ["revolute"] * n
     for k, (j, kind) in enumerate(zip(q_names, types)):
         peak = float(np.abs(q[:, k]).max())
         limit = 100.0 if kind == "revolute" else 20.0
         if peak > limit:
             r = int(np.argmax(np.abs(q[:, k])))
-            unit = "rad (degrees? dynamo expects radians)" if kind == "revolute" else "m (millimetres? dynamo " \
-                                                                                       "expects metres)"
-            raise InputError(f"{where}: column {q_cols[k]!r} reaches {q[r, k]:.6g} at row {r}: more than "
-                             f"{limit:g} {unit}")
+            unit = (
+                "rad (degrees? dynamo expects radians)"
+                if kind == "revolute"
+                else "m (millimetres? dynamo expects metres)"
+            )
+            raise InputError(
+                f"{where}: column {q_cols[k]!r} reaches {q[r, k]:.6g} at row {r}: more than {limit:g} {unit}"
+            )
     return {"t": t, "q": q, "tau": tau, "qd": qd, "qdd": qdd, "where": where}
 
 
@@ -314,8 +333,10 @@ def read_log(log, q_names: Sequence[str], joint_types: Optional[Sequence[str]] =
 # preprocessing
 # ---------------------------------------------------------------------------------------
 
-def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_window: int, trim,
-                downsample: int) -> Dict[str, Any]:
+
+def _preprocess(
+    data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_window: int, trim, downsample: int
+) -> Dict[str, Any]:
     import scipy.interpolate
     import scipy.signal
 
@@ -326,12 +347,22 @@ def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_
     jitter = float(np.max(np.abs(d - dt)) / dt)
     gaps = d > 1.5 * dt
     dropped = int(np.sum(np.round(d[gaps] / dt) - 1)) if gaps.any() else 0
-    report = {"samples": int(t.size), "dt": dt, "sample_rate_hz": 1.0 / dt, "max_interval_jitter": jitter,
-              "dropped_samples": dropped, "gap_rows": np.flatnonzero(gaps)[:20].tolist(),
-              "max_gap_s": float(d.max()), "resampled": False, "warnings": []}
+    report = {
+        "samples": int(t.size),
+        "dt": dt,
+        "sample_rate_hz": 1.0 / dt,
+        "max_interval_jitter": jitter,
+        "dropped_samples": dropped,
+        "gap_rows": np.flatnonzero(gaps)[:20].tolist(),
+        "max_gap_s": float(d.max()),
+        "resampled": False,
+        "warnings": [],
+    }
     if dropped:
-        report["warnings"].append(f"{dropped} dropped sample(s) in {int(gaps.sum())} gap(s) (first at row "
-                                  f"{int(np.flatnonzero(gaps)[0]) + 1}, longest {d.max():.4g} s)")
+        report["warnings"].append(
+            f"{dropped} dropped sample(s) in {int(gaps.sum())} gap(s) (first at row "
+            f"{int(np.flatnonzero(gaps)[0]) + 1}, longest {d.max():.4g} s)"
+        )
     if dropped or jitter > 1e-3:
         grid = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
         spline = lambda a: scipy.interpolate.CubicSpline(t, a, axis=0)(grid)  # noqa: E731
@@ -341,15 +372,18 @@ def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_
         qdd = None if qdd is None else linear(qdd)
         t = grid
         report["resampled"] = True
-        report["warnings"].append(f"non-uniform sampling (interval jitter {jitter:.2%} of the median {dt:.4g} s): "
-                                  f"resampled onto {grid.size} uniform samples")
+        report["warnings"].append(
+            f"non-uniform sampling (interval jitter {jitter:.2%} of the median {dt:.4g} s): "
+            f"resampled onto {grid.size} uniform samples"
+        )
     fs = 1.0 / dt
     N = t.size
     if filter == "butterworth":
         fc = min(10.0, 0.2 * fs) if cutoff_hz is None else float(cutoff_hz)
         if not 0 < fc < 0.5 * fs:
-            raise InputError(f"cutoff_hz must be between 0 and the Nyquist frequency {0.5 * fs:.4g} Hz of {where}, "
-                             f"got {fc:g}")
+            raise InputError(
+                f"cutoff_hz must be between 0 and the Nyquist frequency {0.5 * fs:.4g} Hz of {where}, got {fc:g}"
+            )
         sos = scipy.signal.butter(filter_order, fc / (0.5 * fs), output="sos")
         pad = min(N - 1, 3 * int(np.ceil(fs / fc)))
         low = lambda a: scipy.signal.sosfiltfilt(sos, a, axis=0, padtype="odd", padlen=pad)  # noqa: E731
@@ -357,8 +391,9 @@ def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_
         qdf = np.gradient(qf, dt, axis=0) if qd is None else low(qd)
         qddf = np.gradient(qdf, dt, axis=0) if qdd is None else low(qdd)
         edge = int(np.ceil(2 * fs / fc)) + 2 if trim is None else int(trim)
-        report.update(filter=f"Butterworth order {filter_order}, {fc:g} Hz, forward-backward (zero phase)",
-                      cutoff_hz=fc)
+        report.update(
+            filter=f"Butterworth order {filter_order}, {fc:g} Hz, forward-backward (zero phase)", cutoff_hz=fc
+        )
     elif filter == "savgol":
         import jax.numpy as jnp
 
@@ -376,7 +411,7 @@ def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_
             qddf = np.gradient(qdf, dt, axis=0) if qdd is None else sm(qdd)
         elif qdd is not None:
             qddf = sm(qdd)
-        t, q, tau = t[h:N - h], q[h:N - h], tau[h:N - h]
+        t, q, tau = t[h : N - h], q[h : N - h], tau[h : N - h]
         N = t.size
         edge = 0 if trim is None else int(trim)
         report.update(filter=f"Savitzky–Golay order {filter_order}, window {2 * h + 1} samples", cutoff_hz=None)
@@ -386,13 +421,21 @@ def _preprocess(data, *, filter: str, cutoff_hz, filter_order: int, savgol_half_
         raise InputError(f"{where}: {N} samples, all within the {edge} filter edge samples trimmed at each end")
     keep = slice(edge, N - edge, max(1, int(downsample)))
     report.update(trimmed_each_end=edge, downsample=int(downsample))
-    return {"t": t[keep], "q": qf[keep], "qd": qdf[keep], "qdd": qddf[keep], "tau": tauf[keep],
-            "tau_raw": tau[keep], "report": report}
+    return {
+        "t": t[keep],
+        "q": qf[keep],
+        "qd": qdf[keep],
+        "qdd": qddf[keep],
+        "tau": tauf[keep],
+        "tau_raw": tau[keep],
+        "report": report,
+    }
 
 
 # ---------------------------------------------------------------------------------------
 # the result
 # ---------------------------------------------------------------------------------------
+
 
 @dataclasses.dataclass
 class LogIdentification:
@@ -433,20 +476,23 @@ class LogIdentification:
         """The identified model's torque ``(N, n)`` (inverse dynamics + offsets) at states ``(N, n)``."""
         q, qd, qdd = (np.atleast_2d(np.asarray(x, float)) for x in (q, qd, qdd))
         names, _, _ = _columns(self.system, self.fit)
-        pi = np.array([self.params[nm] if nm in self.params else self.offsets[nm.rsplit("/", 1)[0]]
-                       for nm in names])
+        pi = np.array([self.params[nm] if nm in self.params else self.offsets[nm.rsplit("/", 1)[0]] for nm in names])
         return (regressor_rows(self.system, q, qd, qdd) @ pi).reshape(q.shape)
 
     def summary(self) -> str:
         m = self.metrics
         rel = m["heldout_torque_rel_rmse"]
-        lines = [f"{self.system.name}: {m['n_base_params']} base parameters of {m['n_params']} fitted "
-                 f"({', '.join(self.fit)}), condition number {m['condition_number']:.4g}",
-                 f"held-out torque relative RMS error: {rel['overall']:.4g} overall; "
-                 + ", ".join(f"{j} {rel[j]:.3g}" for j in self.system.q_names)]
+        lines = [
+            f"{self.system.name}: {m['n_base_params']} base parameters of {m['n_params']} fitted "
+            f"({', '.join(self.fit)}), condition number {m['condition_number']:.4g}",
+            f"held-out torque relative RMS error: {rel['overall']:.4g} overall; "
+            + ", ".join(f"{j} {rel[j]:.3g}" for j in self.system.q_names),
+        ]
         if "base_param_max_rel_error" in m:
-            lines.append(f"base parameters vs the true ones: max relative error {m['base_param_max_rel_error']:.3g}, "
-                         f"{m['excited_base_param_max_rel_error']:.3g} over the excited ones")
+            lines.append(
+                f"base parameters vs the true ones: max relative error {m['base_param_max_rel_error']:.3g}, "
+                f"{m['excited_base_param_max_rel_error']:.3g} over the excited ones"
+            )
         for w in m["preprocessing"]["warnings"]:
             lines.append(f"note: {w}")
         return "\n".join(lines)
@@ -454,20 +500,29 @@ class LogIdentification:
     def parameters_json(self) -> dict:
         base = []
         for k, nm in enumerate(self.base_names):
-            row = {"name": nm, "combination": self.base_combinations[k], "value": float(self.base_values[k]),
-                   "standard_error": float(self.standard_errors[k]), "ols_value": float(self.ols_values[k]),
-                   "ols_standard_error": float(self.ols_standard_errors[k])}
+            row = {
+                "name": nm,
+                "combination": self.base_combinations[k],
+                "value": float(self.base_values[k]),
+                "standard_error": float(self.standard_errors[k]),
+                "ols_value": float(self.ols_values[k]),
+                "ols_standard_error": float(self.ols_standard_errors[k]),
+            }
             if self.true_base_values is not None:
                 row["true_value"] = float(self.true_base_values[k])
             base.append(row)
         units = dict(self.system.param_units)
-        return {"robot": self.system.name, "fit": list(self.fit),
-                "params": {k: float(v) for k, v in self.params.items()},
-                "offsets": {k: float(v) for k, v in self.offsets.items()},
-                "units": units, "base_parameters": base,
-                "note": "params: the physically consistent full parameters (inertia about each link's origin, "
-                        "link axes); base_parameters: the WLS estimates of the identifiable combinations with "
-                        "their standard errors; offsets: constant torque per joint (N m or N)"}
+        return {
+            "robot": self.system.name,
+            "fit": list(self.fit),
+            "params": {k: float(v) for k, v in self.params.items()},
+            "offsets": {k: float(v) for k, v in self.offsets.items()},
+            "units": units,
+            "base_parameters": base,
+            "note": "params: the physically consistent full parameters (inertia about each link's origin, "
+            "link axes); base_parameters: the WLS estimates of the identifiable combinations with "
+            "their standard errors; offsets: constant torque per joint (N m or N)",
+        }
 
     def write(self, out_dir: str, force: bool = False) -> str:
         """Write the report folder ``out_dir`` atomically (a failed write leaves none):
@@ -489,9 +544,16 @@ class LogIdentification:
 
         results.write_json("metrics.json", self.metrics)
         results.write_json("parameters.json", self.parameters_json())
-        results.write_text("summary.txt", self.summary() + "\n\nbase parameters (WLS, standard error):\n" + "\n".join(
-            f"  {v:+.6g} ± {s:.2g}   {c}" for v, s, c in
-            zip(self.base_values, self.standard_errors, self.base_combinations)) + "\n")
+        results.write_text(
+            "summary.txt",
+            self.summary()
+            + "\n\nbase parameters (WLS, standard error):\n"
+            + "\n".join(
+                f"  {v:+.6g} ± {s:.2g}   {c}"
+                for v, s, c in zip(self.base_values, self.standard_errors, self.base_combinations)
+            )
+            + "\n",
+        )
         source = getattr(self.system.chain, "source", None)
         if source is not None and source[0] == "urdf":
             write_urdf(self.system, results.file("identified.urdf"), params=self.params)
@@ -550,6 +612,7 @@ class LogIdentification:
 # from_log
 # ---------------------------------------------------------------------------------------
 
+
 def _rel_rmse(measured, predicted, q_names) -> Dict[str, float]:
     err = measured - predicted
     scale = np.sqrt(np.mean(measured**2, axis=0))
@@ -586,17 +649,35 @@ def _not_excited_message(Ys, base_names, tol, where):
         top = np.argsort(-np.abs(v))[:3]
         parts.append(" ".join(f"{v[i]:+.2f}*[{base_names[i]}]" for i in top if abs(v[i]) > 0.05))
     more = f" and {len(weak) - 3} more" if len(weak) > 3 else ""
-    return (f"{where} does not excite {len(weak)} base parameter combination(s) (scaled singular values below "
-            f"{tol:g} of the largest): {'; '.join(parts)}{more}; move those joints more, or fit fewer terms")
+    return (
+        f"{where} does not excite {len(weak)} base parameter combination(s) (scaled singular values below "
+        f"{tol:g} of the largest): {'; '.join(parts)}{more}; move those joints more, or fit fewer terms"
+    )
 
 
-def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butterworth",
-             cutoff_hz: Optional[float] = None, filter_order: int = 4, savgol_half_window: int = 25,
-             trim: Optional[int] = None, heldout: float = 0.2, heldout_log=None, rank_tolerance: float = 1e-6,
-             downsample: int = 1, true_params: Optional[Mapping[str, float]] = None,
-             true_offsets: Optional[Mapping[str, float]] = None, physical: bool = True,
-             physical_steps: int = 4000, prior_weight: float = 1e-6, share_threshold: float = 0.01,
-             min_speed: float = 0.0, seed: int = 0) -> LogIdentification:
+def from_log(
+    system,
+    log,
+    *,
+    fit: Sequence[str] = FIT_TERMS,
+    filter: str = "butterworth",
+    cutoff_hz: Optional[float] = None,
+    filter_order: int = 4,
+    savgol_half_window: int = 25,
+    trim: Optional[int] = None,
+    heldout: float = 0.2,
+    heldout_log=None,
+    rank_tolerance: float = 1e-6,
+    downsample: int = 1,
+    true_params: Optional[Mapping[str, float]] = None,
+    true_offsets: Optional[Mapping[str, float]] = None,
+    physical: bool = True,
+    physical_steps: int = 4000,
+    prior_weight: float = 1e-6,
+    share_threshold: float = 0.01,
+    min_speed: float = 0.0,
+    seed: int = 0,
+) -> LogIdentification:
     """Identify a robot's inertial and joint parameters from a recorded log.
 
     Args:
@@ -643,8 +724,14 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
         raise InputError(f"heldout must be a fraction in [0, 0.9), got {heldout!r}")
     if int(downsample) < 1:
         raise InputError(f"downsample must be a positive integer, got {downsample!r}")
-    opts = dict(filter=filter, cutoff_hz=cutoff_hz, filter_order=int(filter_order),
-                savgol_half_window=int(savgol_half_window), trim=trim, downsample=int(downsample))
+    opts = dict(
+        filter=filter,
+        cutoff_hz=cutoff_hz,
+        filter_order=int(filter_order),
+        savgol_half_window=int(savgol_half_window),
+        trim=trim,
+        downsample=int(downsample),
+    )
     data = read_log(log, system.q_names, tree.joint_types)
     pre = _preprocess(data, **opts)
     where = data["where"]
@@ -658,14 +745,16 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
     else:
         n_held = int(round(heldout * N))
         train = slice(0, N - n_held)
-        hq = {k: pre[k][N - n_held:] for k in ("t", "q", "qd", "qdd", "tau", "tau_raw")}
+        hq = {k: pre[k][N - n_held :] for k in ("t", "q", "qd", "qdd", "tau", "tau_raw")}
     n_train = train.stop - train.start
     p_fit = int(mask.sum())
     need = int(np.ceil(10 * p_fit / n))
     if n_train < need:
-        raise InputError(f"{where}: {n_train} samples to fit after filtering, trimming and holding out (rows "
-                         f"{pre['report']['trimmed_each_end']}..), too few for {p_fit} parameters: need at least "
-                         f"{need} (10 equations per parameter)")
+        raise InputError(
+            f"{where}: {n_train} samples to fit after filtering, trimming and holding out (rows "
+            f"{pre['report']['trimmed_each_end']}..), too few for {p_fit} parameters: need at least "
+            f"{need} (10 equations per parameter)"
+        )
     Y_all = regressor_rows(system, pre["q"][train], pre["qd"][train], pre["qdd"][train])
     try:
         speed = np.broadcast_to(np.asarray(min_speed, float), (n,))
@@ -682,8 +771,10 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
     if np.any(norms == 0):
         zero = [base.base_names[i] for i in np.flatnonzero(norms == 0)]
         why = " or slower than min_speed" if np.any(speed > 0) else ""
-        raise InputError(f"{where} does not excite base parameter(s) {', '.join(zero[:6])} at all (zero regressor "
-                         f"columns: a joint that never moves{why}?); move those joints, or fit fewer terms")
+        raise InputError(
+            f"{where} does not excite base parameter(s) {', '.join(zero[:6])} at all (zero regressor "
+            f"columns: a joint that never moves{why}?); move those joints, or fit fewer terms"
+        )
     Ys = YI / norms
     s = np.linalg.svd(Ys, compute_uv=False)
     if s[-1] < rank_tolerance * s[0]:
@@ -723,17 +814,24 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
     train_pred = (Y_all @ pi_full).reshape(n_train, n)
     q_names = system.q_names
     metrics = {
-        "robot": system.name, "fit": list(fit), "n_params": p_fit, "n_base_params": int(base.rank),
+        "robot": system.name,
+        "fit": list(fit),
+        "n_params": p_fit,
+        "n_base_params": int(base.rank),
         "condition_number": condition,
-        "heldout_samples": int(hq["t"].size), "training_samples": int(n_train),
+        "heldout_samples": int(hq["t"].size),
+        "training_samples": int(n_train),
         "heldout_torque_rel_rmse": _rel_rmse(hq["tau_raw"], pred, q_names),
         "heldout_torque_rel_rmse_filtered": _rel_rmse(hq["tau"], pred, q_names),
         "heldout_torque_rel_rmse_base": _rel_rmse(hq["tau_raw"], pred_base, q_names),
         "training_torque_rel_rmse": _rel_rmse(pre["tau_raw"][train], train_pred, q_names),
         "residual_std_per_joint": {j: float(v) for j, v in zip(q_names, np.sqrt(sigma2))},
-        "standard_error_inflation": float(inflation), "fitted_equations": int(rows.sum()), "min_speed": speed.tolist(),
+        "standard_error_inflation": float(inflation),
+        "fitted_equations": int(rows.sum()),
+        "min_speed": speed.tolist(),
         "unidentifiable": list(base.unidentifiable),
-        "preprocessing": pre["report"], "physical_fit": info,
+        "preprocessing": pre["report"],
+        "physical_fit": info,
     }
     true_beta = None
     if true_params is not None:
@@ -753,13 +851,23 @@ def from_log(system, log, *, fit: Sequence[str] = FIT_TERMS, filter: str = "butt
             excited_base_param_max_rel_error=float(rel[excited].max()) if excited.any() else 0.0,
             n_excited_base_params=int(excited.sum()),
             base_param_rel_errors={nm: float(r) for nm, r in zip(base.base_names, rel)},
-            base_param_torque_share={nm: float(x) for nm, x in zip(base.base_names, share)})
+            base_param_torque_share={nm: float(x) for nm, x in zip(base.base_names, share)},
+        )
     return LogIdentification(
-        system=system, fit=fit, base_names=base.base_names, base_combinations=base.combinations(),
-        base_values=beta, standard_errors=np.asarray(wls.standard_error) * np.sqrt(inflation),
-        ols_values=np.asarray(ols.estimate), ols_standard_errors=np.asarray(ols.standard_error) * np.sqrt(inflation), params=params, offsets=offsets, metrics=metrics,
+        system=system,
+        fit=fit,
+        base_names=base.base_names,
+        base_combinations=base.combinations(),
+        base_values=beta,
+        standard_errors=np.asarray(wls.standard_error) * np.sqrt(inflation),
+        ols_values=np.asarray(ols.estimate),
+        ols_standard_errors=np.asarray(ols.standard_error) * np.sqrt(inflation),
+        params=params,
+        offsets=offsets,
+        metrics=metrics,
         heldout={"t": hq["t"], "tau_measured": hq["tau_raw"], "tau_predicted": pred, "tau_predicted_base": pred_base},
-        true_base_values=true_beta)
+        true_base_values=true_beta,
+    )
 
 
 def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
@@ -779,21 +887,26 @@ def _physical_fit(system, Y, tau, w, mask, prior, pi0, steps, prior_weight):
     # three starts: the WLS estimate made realizable, the file's values, the file's inertials
     # with the WLS joint terms and offsets; the best one is run
     mixed = dict(system.params)
-    mixed.update({nm: float(v) for nm, v in zip(spec.names, pi0[:p_spec])
-                  if nm.rsplit("/", 1)[-1] in _JOINT_TERM})
+    mixed.update({nm: float(v) for nm, v in zip(spec.names, pi0[:p_spec]) if nm.rsplit("/", 1)[-1] in _JOINT_TERM})
     starts = []
     for k, values in enumerate((params0, dict(system.params), mixed)):
-        th = np.concatenate([np.asarray(spec.physical_inverse(values)),
-                             np.zeros(len(pi0) - p_spec) if k == 1 else pi0[p_spec:]])
+        th = np.concatenate(
+            [np.asarray(spec.physical_inverse(values)), np.zeros(len(pi0) - p_spec) if k == 1 else pi0[p_spec:]]
+        )
         pi_start = np.asarray(to_pi(jnp.asarray(th), jnp.asarray(prior)))
         starts.append((rel(pi_start) if np.all(np.isfinite(pi_start)) else np.inf, th, pi_start))
     start_rel, theta0, pi_start = min(starts, key=lambda x: x[0])
     _, pi, history = run(jnp.asarray(R), jnp.asarray(b), jnp.asarray(prior), jnp.asarray(theta0))
     pi = np.asarray(pi)
     fit_rel = rel(pi) if np.all(np.isfinite(pi)) else np.inf
-    info = {"steps": int(steps), "final_objective": float(np.asarray(history)[-1]),
-            "start": ("WLS estimate", "file values", "file inertials, WLS joint terms")[
-                [x[1] is theta0 for x in starts].index(True)], "start_residual_rel": start_rel}
+    info = {
+        "steps": int(steps),
+        "final_objective": float(np.asarray(history)[-1]),
+        "start": ("WLS estimate", "file values", "file inertials, WLS joint terms")[
+            [x[1] is theta0 for x in starts].index(True)
+        ],
+        "start_residual_rel": start_rel,
+    }
     if not fit_rel <= start_rel:  # Adam diverged (a badly excited log): keep the start
         pi, fit_rel = pi_start, start_rel
         info["warning"] = "the physically consistent fit did not improve on its start; params are its start"
@@ -821,8 +934,9 @@ def _physical_program(system, mask, steps, prior_weight):
             pi = jnp.concatenate([spec.physical(theta[:p_spec], frozen), theta[p_spec:]])
             return jnp.where(m, pi, fixed)
 
-        return physically_consistent_fit(R, b, to_params, theta0, prior=fixed, prior_weight=prior_weight,
-                                         steps=steps, learning_rate=schedule)
+        return physically_consistent_fit(
+            R, b, to_params, theta0, prior=fixed, prior_weight=prior_weight, steps=steps, learning_rate=schedule
+        )
 
     def to_pi(theta, fixed):
         return jnp.where(m, jnp.concatenate([spec.physical(theta[:p_spec], frozen), theta[p_spec:]]), fixed)
@@ -833,6 +947,7 @@ def _physical_program(system, mask, steps, prior_weight):
 # ---------------------------------------------------------------------------------------
 # excitation
 # ---------------------------------------------------------------------------------------
+
 
 def _file_velocity_limits(system) -> np.ndarray:
     """``(n,)`` the URDF's ``<limit velocity>`` per joint (nan where none)."""
@@ -865,9 +980,23 @@ def _per_joint(value, n, what) -> Optional[np.ndarray]:
     return a
 
 
-def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: int = 1, rate: float = 500.0,
-           q_min=None, q_max=None, qd_max=None, qdd_max=None, margin: float = 0.1, fit: Sequence[str] = FIT_TERMS,
-           steps: int = 200, grid: int = 200, seed: int = 0) -> Dict[str, Any]:
+def excite(
+    system,
+    *,
+    harmonics: int = 5,
+    base_frequency: float = 0.1,
+    periods: int = 1,
+    rate: float = 500.0,
+    q_min=None,
+    q_max=None,
+    qd_max=None,
+    qdd_max=None,
+    margin: float = 0.1,
+    fit: Sequence[str] = FIT_TERMS,
+    steps: int = 200,
+    grid: int = 200,
+    seed: int = 0,
+) -> Dict[str, Any]:
     """An optimized finite Fourier excitation trajectory (Swevers et al.) within limits.
 
     ``q_j(t) = q0_j + Σ_k a_jk/(ωk) sin(ωkt) − b_jk/(ωk) cos(ωkt)`` (:func:`dynamo.identify.fourier_trajectory`),
@@ -900,11 +1029,16 @@ def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: 
     lo = lo if q_min is None else _per_joint(q_min, n, "q_min")
     hi = hi if q_max is None else _per_joint(q_max, n, "q_max")
     if np.any(hi <= lo):
-        raise InputError(f"the position limits are empty for joint(s) "
-                         f"{', '.join(j for j, a, b in zip(system.q_names, lo, hi) if b <= a)}")
+        raise InputError(
+            f"the position limits are empty for joint(s) "
+            f"{', '.join(j for j, a, b in zip(system.q_names, lo, hi) if b <= a)}"
+        )
     vfile = _file_velocity_limits(system)
-    vmax = np.where(np.isfinite(vfile), vfile, np.where(rev, 2.0, 0.5)) if qd_max is None else \
-        _per_joint(qd_max, n, "qd_max")
+    vmax = (
+        np.where(np.isfinite(vfile), vfile, np.where(rev, 2.0, 0.5))
+        if qd_max is None
+        else _per_joint(qd_max, n, "qd_max")
+    )
     amax = 3.0 * vmax if qdd_max is None else _per_joint(qdd_max, n, "qdd_max")
     if np.any(vmax <= 0) or np.any(amax <= 0):
         raise InputError("qd_max and qdd_max must be positive")
@@ -934,8 +1068,13 @@ def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: 
         c = coefficients(free)
         q, qd, qdd = fourier_trajectory(c, mid, omega, t)
         dev = jnp.max(jnp.abs(q - mid), axis=0)
-        s = jnp.minimum(1.0, jnp.min(jnp.stack([half / dev, vmax_j / jnp.max(jnp.abs(qd), axis=0),
-                                                amax_j / jnp.max(jnp.abs(qdd), axis=0)]), axis=0))
+        s = jnp.minimum(
+            1.0,
+            jnp.min(
+                jnp.stack([half / dev, vmax_j / jnp.max(jnp.abs(qd), axis=0), amax_j / jnp.max(jnp.abs(qdd), axis=0)]),
+                axis=0,
+            ),
+        )
         return c * s[None, :, None]
 
     pad_rows = grid * n
@@ -972,15 +1111,36 @@ def excite(system, *, harmonics: int = 5, base_frequency: float = 0.1, periods: 
     t = np.arange(T + 1) / rate
     # exact feasibility on the output grid too (a finer check than the optimizer's)
     q, qd, qdd = (np.asarray(x) for x in fourier_trajectory(c, mid, omega, jnp.asarray(t)))
-    s = np.minimum(1.0, np.min(np.stack([np.asarray(half) / np.max(np.abs(q - np.asarray(mid)), axis=0),
-                                         vmax / np.max(np.abs(qd), axis=0), amax / np.max(np.abs(qdd), axis=0)]),
-                               axis=0))
+    s = np.minimum(
+        1.0,
+        np.min(
+            np.stack(
+                [
+                    np.asarray(half) / np.max(np.abs(q - np.asarray(mid)), axis=0),
+                    vmax / np.max(np.abs(qd), axis=0),
+                    amax / np.max(np.abs(qdd), axis=0),
+                ]
+            ),
+            axis=0,
+        ),
+    )
     c = np.asarray(c) * s[None, :, None]
     q, qd, qdd = (np.asarray(x) for x in fourier_trajectory(jnp.asarray(c), mid, omega, jnp.asarray(t)))
-    return {"t": t, "q": q, "qd": qd, "qdd": qdd, "condition_number": cond, "condition_number_initial": cond0,
-            "history": np.asarray(hist), "coeffs": c, "q_offset": np.asarray(mid), "omega": omega,
-            "q_names": system.q_names, "n_base_params": int(base.rank),
-            "limits": {"q_min": lo.tolist(), "q_max": hi.tolist(), "qd_max": vmax.tolist(), "qdd_max": amax.tolist()}}
+    return {
+        "t": t,
+        "q": q,
+        "qd": qd,
+        "qdd": qdd,
+        "condition_number": cond,
+        "condition_number_initial": cond0,
+        "history": np.asarray(hist),
+        "coeffs": c,
+        "q_offset": np.asarray(mid),
+        "omega": omega,
+        "q_names": system.q_names,
+        "n_base_params": int(base.rank),
+        "limits": {"q_min": lo.tolist(), "q_max": hi.tolist(), "qd_max": vmax.tolist(), "qdd_max": amax.tolist()},
+    }
 
 
 def write_trajectory_csv(path: str, traj: Mapping[str, Any], derivatives: bool = False) -> str:

@@ -72,9 +72,7 @@ def pose_errors(T: Array, T_target: Array):
     """
     dp = jnp.linalg.norm(T[:3, 3] - T_target[:3, 3])
     Re = T[:3, :3] @ T_target[:3, :3].T
-    s = 0.5 * jnp.sqrt(
-        (Re[2, 1] - Re[1, 2]) ** 2 + (Re[0, 2] - Re[2, 0]) ** 2 + (Re[1, 0] - Re[0, 1]) ** 2
-    )
+    s = 0.5 * jnp.sqrt((Re[2, 1] - Re[1, 2]) ** 2 + (Re[0, 2] - Re[2, 0]) ** 2 + (Re[1, 0] - Re[0, 1]) ** 2)
     c = 0.5 * (jnp.trace(Re) - 1.0)
     return dp, jnp.arctan2(s, c)
 
@@ -170,6 +168,7 @@ def make_ik_solver(
         return jnp.where(per, wrapped, jnp.clip(q, lo, hi))
 
     if joint_frames is None:
+
         def residual(q, target_feat):
             r = _features(fk(q), ell) - target_feat
             return r, r
@@ -289,7 +288,7 @@ def make_ik_solver(
             parts = []
             for c in range(n_chunks):
                 key, sub = jax.random.split(key)
-                sl = idx[c * size:(c + 1) * size]
+                sl = idx[c * size : (c + 1) * size]
                 # the previous best q continues next to the fresh seeds: targets that were
                 # merely converging slowly finish without a lucky new seed
                 parts.append(one_pass(targets_np[sl], sub, res.q[sl][:, None], k=restart_seeds, its=restart_iterations))
@@ -312,7 +311,9 @@ def make_ik_solver(
         jax.block_until_ready(first.q)
         if restarts:
             size = min(restart_chunk, targets.shape[0])
-            jax.block_until_ready(one_pass(targets[:size], key, first.q[:size, None], k=restart_seeds, its=restart_iterations).q)
+            jax.block_until_ready(
+                one_pass(targets[:size], key, first.q[:size, None], k=restart_seeds, its=restart_iterations).q
+            )
 
     solve.warmup = warmup
     return solve

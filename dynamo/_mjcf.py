@@ -32,8 +32,17 @@ import numpy as np
 from dynamo._core.mjcf import mjcf_from_model
 from dynamo.errors import DynamoError, InputError
 
-__all__ = ["EXPORT_TOLERANCE", "check_export", "coordinate_map", "export_mjcf", "mjcf_from_model", "mujoco_model",
-           "phantom_model", "rigid_body_model_of", "tree_model"]
+__all__ = [
+    "EXPORT_TOLERANCE",
+    "check_export",
+    "coordinate_map",
+    "export_mjcf",
+    "mjcf_from_model",
+    "mujoco_model",
+    "phantom_model",
+    "rigid_body_model_of",
+    "tree_model",
+]
 
 #: max relative error of M and the bias of an exported file read back by MuJoCo
 EXPORT_TOLERANCE = 1e-10
@@ -60,8 +69,11 @@ def _registered(system) -> str | None:
 def _exportable() -> list:
     from dynamo import systems
 
-    return [n for n in systems.names()
-            if n in _BUILDERS or hasattr(importlib.import_module(systems.module_name(n)), "rigid_body_model")]
+    return [
+        n
+        for n in systems.names()
+        if n in _BUILDERS or hasattr(importlib.import_module(systems.module_name(n)), "rigid_body_model")
+    ]
 
 
 def rigid_body_model_of(system, params: Mapping[str, Any] | None = None) -> dict:
@@ -90,8 +102,10 @@ def _rigid_body_model_of(system, params):
         builder = builder or _BUILDERS.get(name)
         if builder is None:
             why = _NOT_RIGID.get(name, "it has no rigid-body description")
-            raise DynamoError(f"system {name!r} cannot be exported to MJCF: {why}; exportable systems: "
-                              f"{', '.join(_exportable()) or 'none'}, and any robot read from a URDF or MJCF")
+            raise DynamoError(
+                f"system {name!r} cannot be exported to MJCF: {why}; exportable systems: "
+                f"{', '.join(_exportable()) or 'none'}, and any robot read from a URDF or MJCF"
+            )
         if params is not None:
             params = {k: float(v) for k, v in system.check_params(params).items()}
         return builder(params)
@@ -100,9 +114,11 @@ def _rigid_body_model_of(system, params):
         return tree_model(system, params)
     if isinstance(chain, SerialArm):
         return _serial_model(system, params)
-    raise DynamoError(f"system {getattr(system, 'name', system)!r} has no rigid-body structure (a System from a "
-                      "Lagrangian alone), so it cannot be exported to MJCF; exportable: "
-                      f"{', '.join(_exportable()) or 'none'}, and any robot read from a URDF or MJCF")
+    raise DynamoError(
+        f"system {getattr(system, 'name', system)!r} has no rigid-body structure (a System from a "
+        "Lagrangian alone), so it cannot be exported to MJCF; exportable: "
+        f"{', '.join(_exportable()) or 'none'}, and any robot read from a URDF or MJCF"
+    )
 
 
 def export_mjcf(system, path: str | None = None, params: Mapping[str, Any] | None = None) -> str:
@@ -132,6 +148,7 @@ def mujoco_model(system, params: Mapping[str, Any] | None = None):
 # ---------------------------------------------------------------------------------------
 # trees and serial arms
 # ---------------------------------------------------------------------------------------
+
 
 def _effort_limits(tree) -> dict[str, Any]:
     """Joint name -> effort limit (``e`` or ``(lo, hi)``) written in the file the tree was read from."""
@@ -232,15 +249,29 @@ def tree_model(system, params: Mapping[str, Any] | None = None) -> dict:
         xx, yy, zz, xy, xz, yz = (p[f"{b}/{k}"] for k in ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"))
         j = tree.joint_names[i]
         lo, hi = (float(x) for x in tree.ranges[i])
-        joint = {"name": j, "type": "hinge" if tree.joint_types[i] == "revolute" else "slide",
-                 "axis": np.asarray(tree.axis[i], float), "pos": np.asarray(tree.jpos[i], float),
-                 "range": (lo, hi) if np.isfinite(lo) and np.isfinite(hi) else None,
-                 "armature": p[f"{j}/armature"], "damping": p[f"{j}/damping"], "frictionloss": p[f"{j}/friction"],
-                 "effort": efforts.get(j)}
-        bodies.append({"name": b, "parent": tree.body_names[tree.parent[i]] if tree.parent[i] >= 0 else None,
-                       "pos": np.asarray(tree.pos[i], float), "rot": np.asarray(tree.rot[i], float),
-                       "joints": [joint], "mass": m, "com": h / m if m > 0 else np.zeros(3),
-                       "inertia": np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])})
+        joint = {
+            "name": j,
+            "type": "hinge" if tree.joint_types[i] == "revolute" else "slide",
+            "axis": np.asarray(tree.axis[i], float),
+            "pos": np.asarray(tree.jpos[i], float),
+            "range": (lo, hi) if np.isfinite(lo) and np.isfinite(hi) else None,
+            "armature": p[f"{j}/armature"],
+            "damping": p[f"{j}/damping"],
+            "frictionloss": p[f"{j}/friction"],
+            "effort": efforts.get(j),
+        }
+        bodies.append(
+            {
+                "name": b,
+                "parent": tree.body_names[tree.parent[i]] if tree.parent[i] >= 0 else None,
+                "pos": np.asarray(tree.pos[i], float),
+                "rot": np.asarray(tree.rot[i], float),
+                "joints": [joint],
+                "mass": m,
+                "com": h / m if m > 0 else np.zeros(3),
+                "inertia": np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]),
+            }
+        )
     bodies = _merge_massless(bodies)
     padded = _pad(bodies)
     origin = tree.source[0] if tree.source else "a rigid tree"
@@ -261,11 +292,24 @@ def _serial_model(system, params=None) -> dict:
     bodies = []
     for i in range(arm.n_dof):
         c = com[i]
-        bodies.append({"name": f"link{i + 1}", "parent": None if i == 0 else f"link{i}", "pos": arm.pos[i],
-                       "rot": arm.rot[i], "mass": float(mass[i]), "com": c,
-                       "inertia": inertia_c[i] + mass[i] * (c @ c * np.eye(3) - np.outer(c, c)),
-                       "joint": {"name": system.q_names[i], "type": "hinge", "axis": arm.axis[i], "pos": arm.jpos[i],
-                                 "range": None}})
+        bodies.append(
+            {
+                "name": f"link{i + 1}",
+                "parent": None if i == 0 else f"link{i}",
+                "pos": arm.pos[i],
+                "rot": arm.rot[i],
+                "mass": float(mass[i]),
+                "com": c,
+                "inertia": inertia_c[i] + mass[i] * (c @ c * np.eye(3) - np.outer(c, c)),
+                "joint": {
+                    "name": system.q_names[i],
+                    "type": "hinge",
+                    "axis": arm.axis[i],
+                    "pos": arm.jpos[i],
+                    "range": None,
+                },
+            }
+        )
     return {"name": arm.name, "gravity": gravity, "bodies": bodies}
 
 
@@ -307,29 +351,76 @@ def phantom_model(params: Mapping[str, Any] | None = None) -> dict:
     eye, zero = np.eye(3), np.zeros(3)
 
     def joint(name, axis, armature=0.0, actuated=True):
-        return {"name": name, "type": "hinge", "axis": axis, "range": None, "armature": armature,
-                "actuated": actuated}
+        return {"name": name, "type": "hinge", "axis": axis, "range": None, "armature": armature, "actuated": actuated}
 
     bodies = [
-        {"name": "base", "parent": None, "pos": zero, "rot": eye, "joint": joint("theta1", np.array([0.0, 1.0, 0.0])),
-         "mass": 1e-3, "com": zero, "inertia": p["Ibaseyy"] * eye},
-        {"name": "BE", "parent": "base", "pos": zero, "rot": eye, "joint": joint("theta2", minus_x, rotor_2),
-         "mass": p["mbe"], "com": com_be, "inertia": I_be},
-        {"name": "A", "parent": "BE", "pos": np.array([0.0, 0.0, p["l1"]]), "rot": eye,
-         "joint": joint("phi_a", minus_x, actuated=False),
-         "mass": p["ma"], "com": com_a, "inertia": about_origin(p["ma"], com_a, [p["Iaxx"], p["Iayy"], p["Iazz"]])},
-        {"name": "DF", "parent": "base", "pos": zero, "rot": eye, "joint": joint("theta3", minus_x, rotor_3),
-         "mass": p["mdf"], "com": com_df, "inertia": I_df},
-        {"name": "C", "parent": "DF", "pos": np.array([0.0, -p["l3"], 0.0]), "rot": eye,
-         "joint": joint("phi_c", minus_x, actuated=False),
-         "mass": p["mc"], "com": com_c, "inertia": about_origin(p["mc"], com_c, [p["Icxx"], p["Icyy"], p["Iczz"]])},
+        {
+            "name": "base",
+            "parent": None,
+            "pos": zero,
+            "rot": eye,
+            "joint": joint("theta1", np.array([0.0, 1.0, 0.0])),
+            "mass": 1e-3,
+            "com": zero,
+            "inertia": p["Ibaseyy"] * eye,
+        },
+        {
+            "name": "BE",
+            "parent": "base",
+            "pos": zero,
+            "rot": eye,
+            "joint": joint("theta2", minus_x, rotor_2),
+            "mass": p["mbe"],
+            "com": com_be,
+            "inertia": I_be,
+        },
+        {
+            "name": "A",
+            "parent": "BE",
+            "pos": np.array([0.0, 0.0, p["l1"]]),
+            "rot": eye,
+            "joint": joint("phi_a", minus_x, actuated=False),
+            "mass": p["ma"],
+            "com": com_a,
+            "inertia": about_origin(p["ma"], com_a, [p["Iaxx"], p["Iayy"], p["Iazz"]]),
+        },
+        {
+            "name": "DF",
+            "parent": "base",
+            "pos": zero,
+            "rot": eye,
+            "joint": joint("theta3", minus_x, rotor_3),
+            "mass": p["mdf"],
+            "com": com_df,
+            "inertia": I_df,
+        },
+        {
+            "name": "C",
+            "parent": "DF",
+            "pos": np.array([0.0, -p["l3"], 0.0]),
+            "rot": eye,
+            "joint": joint("phi_c", minus_x, actuated=False),
+            "mass": p["mc"],
+            "com": com_c,
+            "inertia": about_origin(p["mc"], com_c, [p["Icxx"], p["Icyy"], p["Iczz"]]),
+        },
     ]
-    return {"name": "phantom", "gravity": np.array([0.0, -p["g"], 0.0]), "bodies": bodies,
-            "equalities": [{"name": "loop_a", "joints": {"phi_a": 1.0, "theta2": 1.0, "theta3": -1.0}},
-                           {"name": "loop_c", "joints": {"phi_c": 1.0, "theta2": -1.0, "theta3": 1.0}}],
-            "notes": [("PHANToM 1.5 (Cavusoglu & Feygin 2001), exported by dynamo: a closed linkage, phi_a = theta3 "
-                       "- theta2 and phi_c = theta2 - theta3 held by tendon equalities; the reflected rotor inertia in "
-                       "the published BE/DF x-inertias is the armature of theta2/theta3")]}
+    return {
+        "name": "phantom",
+        "gravity": np.array([0.0, -p["g"], 0.0]),
+        "bodies": bodies,
+        "equalities": [
+            {"name": "loop_a", "joints": {"phi_a": 1.0, "theta2": 1.0, "theta3": -1.0}},
+            {"name": "loop_c", "joints": {"phi_c": 1.0, "theta2": -1.0, "theta3": 1.0}},
+        ],
+        "notes": [
+            (
+                "PHANToM 1.5 (Cavusoglu & Feygin 2001), exported by dynamo: a closed linkage, phi_a = theta3 "
+                "- theta2 and phi_c = theta2 - theta3 held by tendon equalities; the reflected rotor inertia in "
+                "the published BE/DF x-inertias is the armature of theta2/theta3"
+            )
+        ],
+    }
 
 
 #: registered systems whose rigid-body description lives here (name -> builder(params))
@@ -339,6 +430,7 @@ _BUILDERS = {"phantom": phantom_model}
 # ---------------------------------------------------------------------------------------
 # reading an export back
 # ---------------------------------------------------------------------------------------
+
 
 def coordinate_map(model, q_names) -> np.ndarray:
     """``E (nv, n)`` with ``qvel = E q̇`` for the MuJoCo ``model`` of an export: the joints
@@ -368,14 +460,17 @@ def coordinate_map(model, q_names) -> np.ndarray:
     if dependent:
         A = np.array(rows).reshape(-1, model.nv)
         if A.shape[0] != len(dependent):
-            raise InputError(f"the MJCF has {len(dependent)} joints beyond the system's, and {A.shape[0]} "
-                             "equality constraints to fix them")
+            raise InputError(
+                f"the MJCF has {len(dependent)} joints beyond the system's, and {A.shape[0]} "
+                "equality constraints to fix them"
+            )
         E[dependent] = -np.linalg.solve(A[:, dependent], A[:, free])
     return E
 
 
-def check_export(system, path: str, params: Mapping[str, Any] | None = None, n_states: int = 100,
-                 seed: int = 0) -> dict[str, float]:
+def check_export(
+    system, path: str, params: Mapping[str, Any] | None = None, n_states: int = 100, seed: int = 0
+) -> dict[str, float]:
     """Read the MJCF at ``path`` with MuJoCo and compare its M and bias (projected on the
     system's coordinates by :func:`coordinate_map`) with ``system``'s at random states in
     the joint limits (|q̇| ≤ 1); ``{"M": err, "bias": err}``, max relative errors as in

@@ -78,7 +78,9 @@ def one_cpu_device_per_core() -> bool:
     ``--xla_force_host_platform_device_count``) alone, and does nothing once JAX's backend has
     started (the option is read then). Returns whether it set the option.
     """
-    if os.environ.get("JAX_NUM_CPU_DEVICES") or "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+    if os.environ.get("JAX_NUM_CPU_DEVICES") or "xla_force_host_platform_device_count" in os.environ.get(
+        "XLA_FLAGS", ""
+    ):
         return False
     import jax
 

@@ -24,8 +24,16 @@ from dynamo.systems.serial_arm import SerialArm
 Array = jax.Array
 Policy = Callable[[Array, Array, Any], Array]
 
-__all__ = ["simulate", "Trajectory", "rk4_step", "explicit_rk_step", "energy_drift", "TABLEAUS", "SIMULATE_FORMS",
-           "simulation_form"]
+__all__ = [
+    "simulate",
+    "Trajectory",
+    "rk4_step",
+    "explicit_rk_step",
+    "energy_drift",
+    "TABLEAUS",
+    "SIMULATE_FORMS",
+    "simulation_form",
+]
 
 #: The form names :func:`simulate` accepts (an alias of :data:`dynamo.forms.FORM_NAMES`; a
 #: :class:`dynamo.forms.Form` object works too). ``"jacobian"`` and ``"aba"`` need a rigid
@@ -54,14 +62,18 @@ def _input(system: System, policy: Optional[Policy], t, x, policy_params):
     return jnp.asarray(policy(t, x, policy_params), x.dtype)
 
 
-def _rollout_one(model, policy, steps, save_every, method, form: Form, params, coefficients, policy_params,
-                 q0, qd0, t0, dt):
+def _rollout_one(
+    model, policy, steps, save_every, method, form: Form, params, coefficients, policy_params, q0, qd0, t0, dt
+):
     system = model.system if isinstance(model, SerialArm) else model
     n = system.n_dof
     # concrete parameters come prepared (the coefficients computed once, before tracing);
     # traced ones (batch_params, jax.grad) are prepared here, differentiably, once per rollout
-    data = form.prepare(model, params) if coefficients is None and isinstance(form, Trigonometric) else \
-        FormData(params, coefficients)
+    data = (
+        form.prepare(model, params)
+        if coefficients is None and isinstance(form, Trigonometric)
+        else FormData(params, coefficients)
+    )
 
     def vector_field(t, x):
         q, qd = x[:n], x[n:]
@@ -85,8 +97,23 @@ def _rollout_one(model, policy, steps, save_every, method, form: Form, params, c
     return xs[:, :n], xs[:, n:], us
 
 
-def _rollout_stack(model, policy, steps, save_every, method, form: Form, layout, unroll, params, coefficients,
-                   policy_params, q0, qd0, t0, dt):
+def _rollout_stack(
+    model,
+    policy,
+    steps,
+    save_every,
+    method,
+    form: Form,
+    layout,
+    unroll,
+    params,
+    coefficients,
+    policy_params,
+    q0,
+    qd0,
+    t0,
+    dt,
+):
     """A batch of states under one parameter set, as one stack: ``q0 (B, n)`` (batch_first)
     or ``(n, B)`` (batch_last); q̈ by :func:`dynamo._compiled.batched` (the native batch-last
     program of the rigid-chain and trigonometric forms where they apply, else vmapped).
@@ -94,8 +121,11 @@ def _rollout_stack(model, policy, steps, save_every, method, form: Form, layout,
     system = model.system if isinstance(model, SerialArm) else model
     n = system.n_dof
     axis = 0 if layout == "batch_last" else 1  # the state axis (the batch axis is the other)
-    data = form.prepare(model, params) if coefficients is None and isinstance(form, Trigonometric) else \
-        FormData(params, coefficients)
+    data = (
+        form.prepare(model, params)
+        if coefficients is None and isinstance(form, Trigonometric)
+        else FormData(params, coefficients)
+    )
     acc = batched(lambda q, qd, u: form.forward_dynamics(model, data, q, qd, u), form, model, layout, 2)
 
     def inputs(t, x):
@@ -133,39 +163,110 @@ def _rollout_stack(model, policy, steps, save_every, method, form: Form, layout,
     return xs[..., :n], xs[..., n:], us
 
 
-def _rollout_batch(model, policy, steps, save_every, method, form, layout, unroll, params, coefficients,
-                   policy_params, q0, qd0, t0, dt):
+def _rollout_batch(
+    model, policy, steps, save_every, method, form, layout, unroll, params, coefficients, policy_params, q0, qd0, t0, dt
+):
     # q0 arrives batch-first (B, n) in either layout (so that shard_batched can split it)
     if layout == "batch_last":
         q0, qd0 = q0.T, qd0.T
-    return _rollout_stack(model, policy, steps, save_every, method, form, layout, unroll, params, coefficients,
-                          policy_params, q0, qd0, t0, dt)
+    return _rollout_stack(
+        model,
+        policy,
+        steps,
+        save_every,
+        method,
+        form,
+        layout,
+        unroll,
+        params,
+        coefficients,
+        policy_params,
+        q0,
+        qd0,
+        t0,
+        dt,
+    )
 
 
-def _rollout(system, policy, steps, save_every, method, form, batch_states, batch_params, params, coefficients,
-             policy_params, q0, qd0, t0, dt):
+def _rollout(
+    system,
+    policy,
+    steps,
+    save_every,
+    method,
+    form,
+    batch_states,
+    batch_params,
+    params,
+    coefficients,
+    policy_params,
+    q0,
+    qd0,
+    t0,
+    dt,
+):
     fn = functools.partial(_rollout_one, system, policy, steps, save_every, method, form)
     if batch_states or batch_params:
-        in_axes = (0 if batch_params else None, None, None, 0 if batch_states else None,
-                   0 if batch_states else None, None, None)
+        in_axes = (
+            0 if batch_params else None,
+            None,
+            None,
+            0 if batch_states else None,
+            0 if batch_states else None,
+            None,
+            None,
+        )
         fn = jax.vmap(fn, in_axes=in_axes)
     return fn(params, coefficients, policy_params, q0, qd0, t0, dt)
 
 
 @per_model(64)
-def _rollout_fn(system, policy, steps, save_every, method, form, batch_states, batch_params, layout="batch_first",
-                unroll=False):
+def _rollout_fn(
+    system, policy, steps, save_every, method, form, batch_states, batch_params, layout="batch_first", unroll=False
+):
     """One function object per static configuration (so a sharded compile is reused), kept
     per system and referring to it weakly."""
     model = weak(system)
     if batch_states and not batch_params:
+
         def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
-            return _rollout_batch(model(), policy, steps, save_every, method, form, layout, unroll,
-                                  params, coefficients, policy_params, q0, qd0, t0, dt)
+            return _rollout_batch(
+                model(),
+                policy,
+                steps,
+                save_every,
+                method,
+                form,
+                layout,
+                unroll,
+                params,
+                coefficients,
+                policy_params,
+                q0,
+                qd0,
+                t0,
+                dt,
+            )
     else:
+
         def fn(params, coefficients, policy_params, q0, qd0, t0, dt):
-            return _rollout(model(), policy, steps, save_every, method, form, batch_states, batch_params,
-                            params, coefficients, policy_params, q0, qd0, t0, dt)
+            return _rollout(
+                model(),
+                policy,
+                steps,
+                save_every,
+                method,
+                form,
+                batch_states,
+                batch_params,
+                params,
+                coefficients,
+                policy_params,
+                q0,
+                qd0,
+                t0,
+                dt,
+            )
 
     return jax.jit(fn)  # jitted here, not with the system as a static argument: JAX's caches would hold it
 
@@ -244,8 +345,10 @@ def simulate(
     if isinstance(system, SerialArm):
         system = system.system
     if not isinstance(system, System):
-        raise InputError(f"simulate needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
-                         "dynamo.System(L, q_names=(...), params={...})")
+        raise InputError(
+            f"simulate needs a dynamo.System, got {type(system).__name__}: wrap a Lagrangian as "
+            "dynamo.System(L, q_names=(...), params={...})"
+        )
     n = system.n_dof
     if layout not in ("batch_first", "batch_last"):
         raise InputError(f"layout must be one of batch_first, batch_last, got {layout!r}")
@@ -254,8 +357,7 @@ def simulate(
             if np.ndim(x) not in (1, 2) or np.shape(x)[0] != n:
                 raise InputError(f"{name} must have shape ({n},) or ({n}, B) (batch_last), got {np.shape(x)}")
         if batch_params:
-            raise InputError("batch_params=True takes batch_first states: layout='batch_last' is for one "
-                             "parameter set")
+            raise InputError("batch_params=True takes batch_first states: layout='batch_last' is for one parameter set")
         q0, qd0 = jnp.asarray(q0).T, jnp.asarray(qd0).T  # batch-first inside; the program runs batch-last
     q0 = as_array(q0, "q0", (n,), batch=None)
     qd0 = as_array(qd0, "qd0", (n,), batch=None, dtype=q0.dtype)
@@ -299,8 +401,18 @@ def simulate(
             raise InputError("devices= shards a batch: give q0, qd0 of shape (B, n) or batch_params=True")
 
     def run(q_start, qd_start, t_start, n_steps):
-        fn = _rollout_fn(model, policy, int(n_steps), int(save_every), method, form, batch_states, batch_params,
-                         layout, bool(unroll_stages))
+        fn = _rollout_fn(
+            model,
+            policy,
+            int(n_steps),
+            int(save_every),
+            method,
+            form,
+            batch_states,
+            batch_params,
+            layout,
+            bool(unroll_stages),
+        )
         args = (params, coefficients, policy_params, q_start, qd_start, t_start, dt)
         if devices is None:
             return fn(*args)

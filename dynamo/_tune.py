@@ -240,8 +240,19 @@ def step_error(coefficients, dt, steps: int) -> Array:
     return linear_response(coefficients, x0, dt, steps)[:, 0]
 
 
-def linear_criterion(coefficients, x0, dt, steps: int, *, kicks=None, output: int = 0, kind: str = "itae",
-                     norm: str = "l1", weights=None, smooth: float = 0.0) -> Array:
+def linear_criterion(
+    coefficients,
+    x0,
+    dt,
+    steps: int,
+    *,
+    kicks=None,
+    output: int = 0,
+    kind: str = "itae",
+    norm: str = "l1",
+    weights=None,
+    smooth: float = 0.0,
+) -> Array:
     """Criterion of the linear error dynamics ``x⁽ⁿ⁾ + C1 x⁽ⁿ⁻¹⁾ + … + Cn x = 0`` (scalar).
 
     ``x0`` (n,) or (n, k) (k decoupled coordinates sharing the gains, e.g. a task-space
@@ -273,12 +284,14 @@ def _value_and_grad(f, grad_mode):
     if grad_mode == "reverse":
         return jax.value_and_grad(f)
     if grad_mode == "forward":
+
         def vg(p):  # one JVP per parameter, vmapped: no residuals stored (unlike reverse mode)
             flat, unravel = jax.flatten_util.ravel_pytree(p)
             g = lambda x: f(unravel(x))  # noqa: E731
             basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
             values, grads = jax.vmap(lambda v: jax.jvp(g, (flat,), (v,)))(basis)
             return values[0], unravel(grads)
+
         return vg
     raise InputError(f"grad must be 'reverse' or 'forward', got {grad_mode!r}")
 

@@ -40,8 +40,7 @@ def urdf_text(system, params: Optional[Mapping[str, float]] = None) -> str:
     tree = system.chain
     source = getattr(tree, "source", None)
     if not isinstance(tree, RigidTree) or source is None or source[0] != "urdf":
-        raise InputError(f"system {system.name!r} was not read from a URDF file; write it as MJCF "
-                         "(dynamo.export_mjcf)")
+        raise InputError(f"system {system.name!r} was not read from a URDF file; write it as MJCF (dynamo.export_mjcf)")
     p = dict(system.params)
     if params is not None:
         p.update({k: float(v) for k, v in params.items()})
@@ -69,8 +68,16 @@ def urdf_text(system, params: Optional[Mapping[str, float]] = None) -> str:
         inertial = ET.Element("inertial")
         ET.SubElement(inertial, "origin", xyz=" ".join(_fmt(v) for v in c), rpy="0 0 0")
         ET.SubElement(inertial, "mass", value=_fmt(m))
-        ET.SubElement(inertial, "inertia", ixx=_fmt(I_c[0, 0]), ixy=_fmt(I_c[0, 1]), ixz=_fmt(I_c[0, 2]),
-                      iyy=_fmt(I_c[1, 1]), iyz=_fmt(I_c[1, 2]), izz=_fmt(I_c[2, 2]))
+        ET.SubElement(
+            inertial,
+            "inertia",
+            ixx=_fmt(I_c[0, 0]),
+            ixy=_fmt(I_c[0, 1]),
+            ixz=_fmt(I_c[0, 2]),
+            iyy=_fmt(I_c[1, 1]),
+            iyz=_fmt(I_c[1, 2]),
+            izz=_fmt(I_c[2, 2]),
+        )
         inertial.tail = "\n    "
         link.insert(position, inertial)
     for j in tree.joint_names:
@@ -82,10 +89,16 @@ def urdf_text(system, params: Optional[Mapping[str, float]] = None) -> str:
         dyn.set("friction", _fmt(p[f"{j}/friction"]))
         arm = p[f"{j}/armature"]
         if arm:
-            el.append(ET.Comment(f" dynamo: armature {arm!r} (reflected rotor inertia; URDF has no element for "
-                                 "it: see the MJCF export) "))
-    head = ("<?xml version=\"1.0\"?>\n<!-- written by dynamo with identified parameters: each moving link's "
-            "inertial is its whole body (fused links' inertials moved into it) -->\n")
+            el.append(
+                ET.Comment(
+                    f" dynamo: armature {arm!r} (reflected rotor inertia; URDF has no element for "
+                    "it: see the MJCF export) "
+                )
+            )
+    head = (
+        '<?xml version="1.0"?>\n<!-- written by dynamo with identified parameters: each moving link\'s '
+        "inertial is its whole body (fused links' inertials moved into it) -->\n"
+    )
     return head + ET.tostring(root, encoding="unicode") + "\n"
 
 

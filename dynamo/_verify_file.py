@@ -31,14 +31,30 @@ import numpy as np
 from dynamo.errors import InputError
 from dynamo.systems.loaders import strip_meshes
 
-__all__ = ["ENGINES", "QUANTITIES", "TOLERANCE", "FileReport", "check_file", "check_rows", "format_report", "load",
-           "mujoco_model", "mujoco_urdf", "pinocchio_model"]
+__all__ = [
+    "ENGINES",
+    "QUANTITIES",
+    "TOLERANCE",
+    "FileReport",
+    "check_file",
+    "check_rows",
+    "format_report",
+    "load",
+    "mujoco_model",
+    "mujoco_urdf",
+    "pinocchio_model",
+]
 
 #: max relative error that passes
 TOLERANCE = 1e-9
 #: (key, label) of the compared quantities
-QUANTITIES = (("M", "M(q)"), ("bias", "C(q,qd) qd + G(q)"), ("G", "G(q)"), ("qdd", "qdd (forward dynamics)"),
-              ("tau", "tau (inverse dynamics)"))
+QUANTITIES = (
+    ("M", "M(q)"),
+    ("bias", "C(q,qd) qd + G(q)"),
+    ("G", "G(q)"),
+    ("qdd", "qdd (forward dynamics)"),
+    ("tau", "tau (inverse dynamics)"),
+)
 #: (key, label) of the engines
 ENGINES = (("mujoco", "MuJoCo"), ("pinocchio", "Pinocchio"))
 
@@ -68,6 +84,7 @@ def load(path: str, kind: str):
 # the engines' models of the same file
 # ---------------------------------------------------------------------------------------
 
+
 def mujoco_urdf(urdf_text: str) -> str:
     """The URDF text as MuJoCo should read it for dynamics: ``<visual>`` and ``<collision>``
     removed (no mesh files needed) and a ``<mujoco><compiler .../></mujoco>`` element (fuse
@@ -82,8 +99,14 @@ def mujoco_urdf(urdf_text: str) -> str:
                 link.remove(el)
     for el in root.findall("mujoco"):
         root.remove(el)
-    ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", discardvisual="true", fusestatic="true",
-                  balanceinertia="false", inertiafromgeom="false")
+    ET.SubElement(
+        ET.SubElement(root, "mujoco"),
+        "compiler",
+        discardvisual="true",
+        fusestatic="true",
+        balanceinertia="false",
+        inertiafromgeom="false",
+    )
     return ET.tostring(root, encoding="unicode")
 
 
@@ -99,7 +122,7 @@ def mujoco_model(system, path: str | None = None):
             model = mujoco.MjModel.from_xml_string(mujoco_urdf(text))
         else:
             try:
-                model = (mujoco.MjModel.from_xml_path(path) if path else mujoco.MjModel.from_xml_string(text))
+                model = mujoco.MjModel.from_xml_path(path) if path else mujoco.MjModel.from_xml_string(text)
             except ValueError:
                 model = mujoco.MjModel.from_xml_string(strip_meshes(text)[0])
     except ValueError as err:
@@ -135,6 +158,7 @@ def _source(system) -> tuple[str, str]:
 # ---------------------------------------------------------------------------------------
 # the comparison
 # ---------------------------------------------------------------------------------------
+
 
 @dataclasses.dataclass
 class FileReport:
@@ -183,9 +207,13 @@ def _dynamo(system, q, qd, qdd, params):
     import jax
 
     tau = np.asarray(system.inverse_dynamics(q, qd, qdd, params))
-    out = {"M": np.asarray(system.mass_matrix(q, params=params)), "bias": np.asarray(system.bias(q, qd, params)),
-           "G": np.asarray(system.gravity(q, params)), "tau": tau,
-           "qdd": np.asarray(system.forward_dynamics(q, qd, tau, params))}
+    out = {
+        "M": np.asarray(system.mass_matrix(q, params=params)),
+        "bias": np.asarray(system.bias(q, qd, params)),
+        "G": np.asarray(system.gravity(q, params)),
+        "tau": tau,
+        "qdd": np.asarray(system.forward_dynamics(q, qd, tau, params)),
+    }
     if system.force is not None:
         out["passive"] = np.asarray(jax.jit(jax.vmap(system.force, in_axes=(0, 0, None)))(q, qd, dict(params)))
     else:
@@ -244,10 +272,12 @@ def _pinocchio(model, q_names, q, qd, qdd, tau, passive):
     n, nv = q.shape
     out = {k: np.zeros((n, nv, nv) if k == "M" else (n, nv)) for k in ("M", "bias", "G", "qdd", "tau")}
     for k in range(n):
+
         def vec(x):
             v = np.zeros(model.nv)
             v[vadr] = x
             return v
+
         qp = pin.integrate(model, neutral, vec(q[k]))  # (cos, sin) for a continuous joint
         v, a = vec(qd[k]), vec(qdd[k])
         M = pin.crba(model, data, qp)
@@ -295,12 +325,20 @@ def check_file(path: str, kind: str, n_states: int = 100, seed: int = 0) -> File
     ref = _mujoco(model, system.q_names, q, qd, qdd, ours_nf["tau"])
     status["mujoco"] = "ok"
     errors["mujoco"] = {k: _relative(ours_nf[k] if k in ("qdd", "tau") else ours[k], ref[k]) for k, _ in QUANTITIES}
-    notes.append(("MuJoCo reads the URDF itself (visuals and collisions stripped, static links fused); "
-                  if kind == "urdf" else "MuJoCo reads the MJCF itself; ")
-                 + "damping and armature as written; its constraints and actuators are off: its friction loss "
-                 + "is a constraint, so qdd and tau "
-                 + ("are compared with the friction loss zeroed in both (the file has friction)"
-                    if with_friction else "would be compared with friction zeroed (the file has none)"))
+    notes.append(
+        (
+            "MuJoCo reads the URDF itself (visuals and collisions stripped, static links fused); "
+            if kind == "urdf"
+            else "MuJoCo reads the MJCF itself; "
+        )
+        + "damping and armature as written; its constraints and actuators are off: its friction loss "
+        + "is a constraint, so qdd and tau "
+        + (
+            "are compared with the friction loss zeroed in both (the file has friction)"
+            if with_friction
+            else "would be compared with friction zeroed (the file has none)"
+        )
+    )
 
     if not _installed("pinocchio"):
         status["pinocchio"] = "not installed"
@@ -309,15 +347,19 @@ def check_file(path: str, kind: str, n_states: int = 100, seed: int = 0) -> File
             pmodel = pinocchio_model(system, path)
         except Exception as err:  # noqa: BLE001  (Pinocchio's parsers raise anything)
             status["pinocchio"] = "skipped"
-            notes.append(f"Pinocchio skipped: it cannot read this {kind.upper()} "
-                         f"({(str(err).splitlines() or [type(err).__name__])[0][:120]})")
+            notes.append(
+                f"Pinocchio skipped: it cannot read this {kind.upper()} "
+                f"({(str(err).splitlines() or [type(err).__name__])[0][:120]})"
+            )
         else:
             ref = _pinocchio(pmodel, system.q_names, q, qd, qdd, ours["tau"], ours["passive"])
             status["pinocchio"] = "ok"
             errors["pinocchio"] = {k: _relative(ours[k], ref[k]) for k, _ in QUANTITIES}
-            notes.append(f"Pinocchio reads the {kind.upper()} itself; it applies no damping or friction: its qdd is "
-                         "aba(q, qd, tau + f_passive) and its tau rnea(q, qd, qdd) - f_passive, f_passive dynamo's "
-                         "passive force")
+            notes.append(
+                f"Pinocchio reads the {kind.upper()} itself; it applies no damping or friction: its qdd is "
+                "aba(q, qd, tau + f_passive) and its tau rnea(q, qd, qdd) - f_passive, f_passive dynamo's "
+                "passive force"
+            )
     return FileReport(system.name, path, kind, system.q_names, n_states, status, errors, notes)
 
 
@@ -330,9 +372,13 @@ def format_report(report: FileReport) -> str:
         import pinocchio
 
         versions["pinocchio"] = pinocchio.__version__
-    head = [f"dynamo verify --{report.kind} {report.path}",
-            (f"robot {report.name!r}: {len(report.q_names)} joints ({', '.join(report.q_names)}), "
-             f"{report.n_states} random states in the joint limits, float64")]
+    head = [
+        f"dynamo verify --{report.kind} {report.path}",
+        (
+            f"robot {report.name!r}: {len(report.q_names)} joints ({', '.join(report.q_names)}), "
+            f"{report.n_states} random states in the joint limits, float64"
+        ),
+    ]
     cols = [f"{label} {versions.get(key, '')}".rstrip() for key, label in ENGINES]
     rows = []
     for qk, ql in QUANTITIES:
@@ -349,11 +395,17 @@ def format_report(report: FileReport) -> str:
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
     out = head + ["", line(header), line(["-" * w for w in widths])] + [line(r) for r in rows]
-    out.append(f"error of a state: max |dynamo - engine| / (largest |engine entry| over the states); "
-               f"tolerance {report.tolerance:.0e}")
+    out.append(
+        f"error of a state: max |dynamo - engine| / (largest |engine entry| over the states); "
+        f"tolerance {report.tolerance:.0e}"
+    )
     out += [f"note: {n}" for n in report.notes]
-    n_fail = sum(1 for e in report.errors for q in report.errors[e]
-                 if not (np.isfinite(report.worst(e, q)) and report.worst(e, q) <= report.tolerance))
+    n_fail = sum(
+        1
+        for e in report.errors
+        for q in report.errors[e]
+        if not (np.isfinite(report.worst(e, q)) and report.worst(e, q) <= report.tolerance)
+    )
     n_all = sum(len(v) for v in report.errors.values())
     out.append(("PASS" if report.passed else "FAIL") + f": {n_all - n_fail} passed, {n_fail} failed")
     return "\n".join(out)
@@ -363,6 +415,9 @@ def check_rows(report: FileReport):
     """The report as :class:`dynamo.verification.CheckResult` rows (for ``report.json``)."""
     from dynamo.verification import agreement
 
-    return [agreement(f"{report.name}_vs_{ek}", ql, report.errors[ek][qk], report.tolerance)
-            for ek, _ in ENGINES if ek in report.errors for qk, ql in QUANTITIES]
-
+    return [
+        agreement(f"{report.name}_vs_{ek}", ql, report.errors[ek][qk], report.tolerance)
+        for ek, _ in ENGINES
+        if ek in report.errors
+        for qk, ql in QUANTITIES
+    ]

@@ -22,5 +22,17 @@ from dynamo._fast import (  # noqa: F401
     trig_plan,
 )
 
-__all__ = ["FORMS", "LAYOUTS", "PLAN_CACHE_ENV", "default_plan_cache", "dynamics", "forward_dynamics",
-           "inverse_dynamics", "inverse_dynamics_function", "mass_matrix", "rollout", "rollout_function", "trig_plan"]
+__all__ = [
+    "FORMS",
+    "LAYOUTS",
+    "PLAN_CACHE_ENV",
+    "default_plan_cache",
+    "dynamics",
+    "forward_dynamics",
+    "inverse_dynamics",
+    "inverse_dynamics_function",
+    "mass_matrix",
+    "rollout",
+    "rollout_function",
+    "trig_plan",
+]

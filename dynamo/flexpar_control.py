@@ -55,8 +55,8 @@ Array = jax.Array
 # Table 3.1: ITAE prototype coefficients of ω_o^k.
 ITAE_WITHOUT_INTEGRAL = (2.1, 3.4, 2.7, 1.0)
 ITAE_WITH_INTEGRAL = (2.8, 5.0, 5.5, 3.4, 1.0)
-PERIOD = 0.6          # s, eq 5.168
-STEP = 1.5e-4         # s, published step (section 5.3.2)
+PERIOD = 0.6  # s, eq 5.168
+STEP = 1.5e-4  # s, published step (section 5.3.2)
 # Section 5.4: modelling error = these parameters 10 % larger in the controller's model.
 MODEL_ERROR_KEYS = tuple(k for k in fp.PARAMS if k.startswith(("m", "I", "K", "D")))
 
@@ -75,9 +75,11 @@ def itae_gains(omega_o, integral) -> Array:
 
 def desired_trajectory(t, period=PERIOD) -> Array:
     """Eqs 5.165–5.168 and their time derivatives: ``(5, 3)`` rows x_d, ẋ_d, ẍ_d, x⃛_d, x⁗_d (SI)."""
+
     def x_d(t_):
         s = jnp.where(t_ <= period, (t_ - period / (2 * jnp.pi) * jnp.sin(2 * jnp.pi * t_ / period)) / period, 1.0)
         return jnp.array([0.70, 1.90, 20.0 * fp.DEG]) + s * jnp.array([0.5, -0.5, 15.0 * fp.DEG])
+
     return _time_derivatives(x_d, jnp.asarray(t, float), 4)
 
 
@@ -147,10 +149,13 @@ def check_pose(x, p, where: str = "pose", threshold: float = 1e-3) -> None:
     x = jnp.asarray(x, float)
     reach = np.asarray(fp.ik_reachability(x, p))
     if not np.all(np.isfinite(np.asarray(x))) or np.any(np.abs(reach) > 1.0 + 1e-9):  # 1 + rounding: boundary
-        raise InputError(f"{where} x = ({', '.join(f'{v:.4g}' for v in np.asarray(x))}) is out of reach "
-                         f"(leg cosines {reach[0]:.4g}, {reach[1]:.4g}; reachable within [-1, 1])")
-    fp.check_not_singular(fp.inverse_kinematics(x, p), p, threshold, where=f"{where} x = "
-                          f"({', '.join(f'{v:.4g}' for v in np.asarray(x))})")
+        raise InputError(
+            f"{where} x = ({', '.join(f'{v:.4g}' for v in np.asarray(x))}) is out of reach "
+            f"(leg cosines {reach[0]:.4g}, {reach[1]:.4g}; reachable within [-1, 1])"
+        )
+    fp.check_not_singular(
+        fp.inverse_kinematics(x, p), p, threshold, where=f"{where} x = ({', '.join(f'{v:.4g}' for v in np.asarray(x))})"
+    )
 
 
 def snap_matrices(system, x_derivs, p):
@@ -287,13 +292,25 @@ def closed_loop_rollout(plant, model, steps, save_every, X0, gains, p_plant, p_m
     carry, (Xs, errs, margins, cons) = jax.lax.scan(outer, start, None, length=steps // save_every)
     first = diagnostics(k0, X0)
     stack = lambda a, b: jnp.concatenate([a[None], b])  # noqa: E731
-    return (stack(X0, Xs), stack(first[0], errs), stack(first[1], margins),
-            stack(first[2], cons), carry[2], carry[3])
+    return (stack(X0, Xs), stack(first[0], errs), stack(first[1], margins), stack(first[2], cons), carry[2], carry[3])
 
 
-def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2, dt=STEP, save_every=10,
-                params=None, baumgarte=50.0, period=PERIOD, singularity_threshold=0.02,
-                on_singularity="raise", preload_integral=False):
+def simulate_ct(
+    omega_o,
+    integral,
+    model_error,
+    *,
+    variant="correct",
+    t_stop=1.2,
+    dt=STEP,
+    save_every=10,
+    params=None,
+    baumgarte=50.0,
+    period=PERIOD,
+    singularity_threshold=0.02,
+    on_singularity="raise",
+    preload_integral=False,
+):
     """Closed-loop CT rollouts, vmapped over conditions (batch B).
 
     Args:
@@ -330,22 +347,30 @@ def simulate_ct(omega_o, integral, model_error, *, variant="correct", t_stop=1.2
     theta0 = fp.initial_configuration(p_plant)  # before any work: can it start there?
     gap = float(jnp.max(jnp.abs(fp.constraints(theta0, p_plant))))
     if not gap <= 1e-9:
-        raise InputError(f"flexpar cannot be assembled at the initial configuration with these parameters "
-                         f"(the legs miss each other at F by {gap:.3g} m)")
+        raise InputError(
+            f"flexpar cannot be assembled at the initial configuration with these parameters "
+            f"(the legs miss each other at F by {gap:.3g} m)"
+        )
     fp.check_not_singular(theta0, p_plant, singularity_threshold, where="the initial configuration")
     steps = int(round(t_stop / dt))
     if steps < save_every or steps % save_every:
         steps = (max(steps, save_every) // save_every) * save_every
     omega_o, integral, model_error, preload = jnp.broadcast_arrays(
-        jnp.atleast_1d(jnp.asarray(omega_o, float)), jnp.atleast_1d(jnp.asarray(integral, bool)),
-        jnp.atleast_1d(jnp.asarray(model_error, float)), jnp.atleast_1d(jnp.asarray(preload_integral, bool)))
+        jnp.atleast_1d(jnp.asarray(omega_o, float)),
+        jnp.atleast_1d(jnp.asarray(integral, bool)),
+        jnp.atleast_1d(jnp.asarray(model_error, float)),
+        jnp.atleast_1d(jnp.asarray(preload_integral, bool)),
+    )
     gains = jax.vmap(itae_gains)(omega_o, integral)
     p_models = jax.vmap(lambda e: model_params(p_plant, e))(model_error)
     X0 = initial_state(plant, p_plant)
     e0 = desired_trajectory(0.0, period)[0] - fp.task_coordinates(theta0, p_plant)
     X0s = jax.vmap(lambda g, on: X0.at[19:22].set(jnp.where(on, preloaded_integral(e0, g), 0.0)))(gains, preload)
-    fn = jax.vmap(lambda x0, g, pm: closed_loop_rollout(plant, plant, steps, save_every, x0, g, p_plant, pm, dt,
-                                             baumgarte, period, singularity_threshold))
+    fn = jax.vmap(
+        lambda x0, g, pm: closed_loop_rollout(
+            plant, plant, steps, save_every, x0, g, p_plant, pm, dt, baumgarte, period, singularity_threshold
+        )
+    )
     Xs, errs, margins, cons, halted_at, why = fn(X0s, gains, p_models)
     t = dt * save_every * jnp.arange(Xs.shape[1])
     result = CTResult(t, Xs, errs, margins, cons, halted_at, why)
@@ -382,8 +407,9 @@ def linear_error_solution(t, e_init, gains, period=None, integral_init=None):
     if C.shape[0] > 4 and C[4] != 0.0:
         A = np.diag(np.ones(4), 1)
         A[4] = -C[4::-1]
-        start = np.concatenate([np.zeros((1, 3)) if integral_init is None else np.asarray(integral_init, float)[None],
-                                e_init])
+        start = np.concatenate(
+            [np.zeros((1, 3)) if integral_init is None else np.asarray(integral_init, float)[None], e_init]
+        )
         row = 1  # e is the second state
     else:
         A = np.diag(np.ones(3), 1)
@@ -448,4 +474,5 @@ def raise_if_halted(result: CTResult, dt: float) -> None:
     deg = ", ".join(f"{v:.2f}" for v in X[:5] / fp.DEG)
     raise fp.SingularityError(
         f"flexpar closed loop (condition {b}) stopped at t = {step * dt:.5f} s (step {step}): "
-        f"{why} singularity margin below threshold near theta = ({deg}) deg")
+        f"{why} singularity margin below threshold near theta = ({deg}) deg"
+    )

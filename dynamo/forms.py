@@ -24,6 +24,19 @@ from dynamo._forms import (  # noqa: F401
     get,
 )
 
-__all__ = ["ArticulatedBody", "Engine", "Form", "FormData", "Jacobian", "Linearized", "Trigonometric", "auto", "get",
-           "FORM_NAMES", "AUTO_TRIG_COMPACT_ABOVE_TERMS", "AUTO_TRIG_MAX_SAMPLES", "AUTO_TRIG_TRACED_MAX_SAMPLES",
-           "AUTO_TRIG_TRACED_MAX_TERMS"]
+__all__ = [
+    "ArticulatedBody",
+    "Engine",
+    "Form",
+    "FormData",
+    "Jacobian",
+    "Linearized",
+    "Trigonometric",
+    "auto",
+    "get",
+    "FORM_NAMES",
+    "AUTO_TRIG_COMPACT_ABOVE_TERMS",
+    "AUTO_TRIG_MAX_SAMPLES",
+    "AUTO_TRIG_TRACED_MAX_SAMPLES",
+    "AUTO_TRIG_TRACED_MAX_TERMS",
+]

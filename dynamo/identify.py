@@ -35,5 +35,14 @@ from dynamo._identify_data import (  # noqa: F401
 )
 from dynamo._urdf_write import urdf_text, write_urdf  # noqa: F401
 
-__all__ = list(_core_all) + ["FIT_TERMS", "LogIdentification", "excite", "from_log", "read_log", "write_log_csv",
-                             "write_trajectory_csv", "urdf_text", "write_urdf"]
+__all__ = list(_core_all) + [
+    "FIT_TERMS",
+    "LogIdentification",
+    "excite",
+    "from_log",
+    "read_log",
+    "write_log_csv",
+    "write_trajectory_csv",
+    "urdf_text",
+    "write_urdf",
+]

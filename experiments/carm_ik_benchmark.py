@@ -37,6 +37,7 @@ from dynamo.experiments._config import validate  # noqa: E402
 #: Section 3.3: "approximately 0.1 seconds" per solve for the thesis's MATLAB code.
 THESIS_SECONDS_PER_SOLVE = 0.1
 
+
 def cpu_seconds():
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -61,20 +62,28 @@ def report(label, name, q, targets, cfg, dt, cpu, extra):
     t = s["table"]
     n = s["n"]
     cpu_txt = f", CPU {cpu:.3f} s" if cpu is not None else ""
-    print(f"\n== {label} on {name}: {n} targets, wall {dt:.3f} s{cpu_txt} ({dt / n * 1e3:.3f} ms/target), "
-          f"load {os.getloadavg()[0]:.1f}")
-    print(f"   vs thesis ({THESIS_SECONDS_PER_SOLVE} s/solve -> {n * THESIS_SECONDS_PER_SOLVE:.0f} s): "
-          f"{n * THESIS_SECONDS_PER_SOLVE / dt:.0f}x faster (wall)"
-          + (f", {n * THESIS_SECONDS_PER_SOLVE / cpu:.0f}x (CPU)" if cpu else ""))
+    print(
+        f"\n== {label} on {name}: {n} targets, wall {dt:.3f} s{cpu_txt} ({dt / n * 1e3:.3f} ms/target), "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
+    print(
+        f"   vs thesis ({THESIS_SECONDS_PER_SOLVE} s/solve -> {n * THESIS_SECONDS_PER_SOLVE:.0f} s): "
+        f"{n * THESIS_SECONDS_PER_SOLVE / dt:.0f}x faster (wall)"
+        + (f", {n * THESIS_SECONDS_PER_SOLVE / cpu:.0f}x (CPU)" if cpu else "")
+    )
     print(f"   {'':8s} {'J':>11s} {'pos-only':>14s} {'orient-only':>14s}")
     for row in ("J_max", "J_mean", "J_99.6%"):
         r = t[row]
         print(f"   {row:8s} {r['J']:11.3e} {r['position_only_nm']:11.3e} nm {r['orientation_only_deg']:11.3e} deg")
-    print(f"   position error [mm]: max {s['position_error_mm']['max']:.3e} mean {s['position_error_mm']['mean']:.3e};"
-          f" rotation angle [rad]: max {s['rotation_angle_error_rad']['max']:.3e}"
-          f" mean {s['rotation_angle_error_rad']['mean']:.3e}")
-    print(f"   success (pos < 0.01 mm, rot < 1e-5 rad, in limits): {100 * s['success_rate']:.3f} %"
-          f" ({s['failures']} failures); all in joint limits: {s['all_within_joint_limits']}")
+    print(
+        f"   position error [mm]: max {s['position_error_mm']['max']:.3e} mean {s['position_error_mm']['mean']:.3e};"
+        f" rotation angle [rad]: max {s['rotation_angle_error_rad']['max']:.3e}"
+        f" mean {s['rotation_angle_error_rad']['mean']:.3e}"
+    )
+    print(
+        f"   success (pos < 0.01 mm, rot < 1e-5 rad, in limits): {100 * s['success_rate']:.3f} %"
+        f" ({s['failures']} failures); all in joint limits: {s['all_within_joint_limits']}"
+    )
     print(f"   {extra}", flush=True)
     return s
 
@@ -87,9 +96,11 @@ def main():
     ap.add_argument("--autodiff", action="store_true", help="also time the autodiff-Jacobian solver")
     ap.add_argument("--repeats", type=int, default=3, help="timed dls calls per data set (best is reported)")
     args = ap.parse_args()
-    cfg = validate({"experiment": "carm_ik", "validation": {"subsample": args.subsample,
-                                                             "offgrid_targets": args.offgrid}},
-                   exp.SCHEMA, "<benchmark>")
+    cfg = validate(
+        {"experiment": "carm_ik", "validation": {"subsample": args.subsample, "offgrid_targets": args.offgrid}},
+        exp.SCHEMA,
+        "<benchmark>",
+    )
     data = exp.datasets(cfg)
     print(f"devices: {jax.devices()}  cpus: {os.cpu_count()}  load average: {os.getloadavg()}")
     variants = [("dls (geometric Jacobian)", {})]
@@ -101,9 +112,11 @@ def main():
         for name, (targets, _) in data.items():
             res, walls, cpus = time_dls(solver, targets, key, args.repeats)
             i = int(np.argmin(walls))
-            extra = (f"wall per call {', '.join(f'{w:.3f}' for w in walls)} s; CPU {', '.join(f'{c:.3f}' for c in cpus)} s; "
-                     f"targets per stage (first pass, restarts): {[r[0] for r in solver.last_rounds]}; "
-                     f"solver success flag (1e-8 m, 1e-8 rad): {100 * float(np.mean(np.asarray(res.success))):.3f} %")
+            extra = (
+                f"wall per call {', '.join(f'{w:.3f}' for w in walls)} s; CPU {', '.join(f'{c:.3f}' for c in cpus)} s; "
+                f"targets per stage (first pass, restarts): {[r[0] for r in solver.last_rounds]}; "
+                f"solver success flag (1e-8 m, 1e-8 rad): {100 * float(np.mean(np.asarray(res.success))):.3f} %"
+            )
             report(label, name, np.asarray(res.q), targets, cfg, walls[i], cpus[i], extra)
     if not args.skip_thesis:
         for name, (targets, q_true) in data.items():

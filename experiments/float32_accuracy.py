@@ -4,6 +4,7 @@ Run: .venv/bin/python experiments/float32_accuracy.py
 Prints the worst relative error over 1000 random states of each quantity, and the energy
 drift of a 1 s passive rollout (dt = 1e-4) in each dtype.
 """
+
 import jax
 import jax.numpy as jnp
 

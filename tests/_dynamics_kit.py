@@ -52,8 +52,9 @@ def _random_tree():
 LOADED = {"panda_urdf": _panda, "tree_mjcf": _random_tree}
 _ALL = tuple(systems.names()) + tuple(LOADED)
 if set(_ONLY) - set(_ALL):
-    raise ValueError(f"DYNAMO_TEST_SYSTEMS: unknown systems {sorted(set(_ONLY) - set(_ALL))}; "
-                     f"expected some of {', '.join(_ALL)}")
+    raise ValueError(
+        f"DYNAMO_TEST_SYSTEMS: unknown systems {sorted(set(_ONLY) - set(_ALL))}; expected some of {', '.join(_ALL)}"
+    )
 NAMES = tuple(n for n in _ALL if not _ONLY or n in _ONLY)
 BATCH = 4  # states per example: one compiled batch shape per system
 #: ``--hypothesis-profile=thorough`` (tests/conftest.py) also runs the order-2 gradient checks
@@ -68,18 +69,19 @@ FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive
 class Spec:
     """Scales of the drawn quantities (SI, per coordinate or one for all) and the RK4 step."""
 
-    qd: Tuple[float, ...] | float = 1.0         # |q̇| ≤ qd
-    qdd: Tuple[float, ...] | float = 3.0        # |q̈| ≤ qdd
-    u: float = 1.0                              # |u| ≤ u
-    damping: float = 0.1                        # viscous −c q̇ added when the system has no force
-    dt: float = 1e-4                            # s, RK4 step of the energy test
+    qd: Tuple[float, ...] | float = 1.0  # |q̇| ≤ qd
+    qdd: Tuple[float, ...] | float = 3.0  # |q̈| ≤ qdd
+    u: float = 1.0  # |u| ≤ u
+    damping: float = 0.1  # viscous −c q̇ added when the system has no force
+    dt: float = 1e-4  # s, RK4 step of the energy test
     energy_qd: Tuple[float, ...] | float = 1.0  # |q̇0| of the energy rollouts
 
 
 # |ḋ| ≤ 5 cm/s for the continuum: faster length rates can shrink a section to d = 0
 # within the rollout (nothing in a kinetic-only model stops it), which ends the domain.
-_CONTINUUM = Spec(qd=(0.05,) * 3 + (0.5,) * 3, qdd=(0.2,) * 3 + (2.0,) * 3, u=1e-3, damping=0.05,
-                  energy_qd=(0.05,) * 3 + (0.5,) * 3)
+_CONTINUUM = Spec(
+    qd=(0.05,) * 3 + (0.5,) * 3, qdd=(0.2,) * 3 + (2.0,) * 3, u=1e-3, damping=0.05, energy_qd=(0.05,) * 3 + (0.5,) * 3
+)
 SPECS = {
     "phantom": Spec(qd=2.0, qdd=5.0, u=0.05, damping=0.01, energy_qd=1.5),
     "carm": Spec(qd=1.0, qdd=2.0, u=20.0, damping=0.5, energy_qd=0.5),
@@ -171,11 +173,11 @@ def invariants(system, q, qd, qdd, u):
     dE_qd = jax.jvp(lambda v: system.energy(q, v), (qd,), (acc,))[1]
     P_in, P_passive = qd @ Bu, qd @ F
     sM, v = _amax(M), _amax(qd)
-    s_C = _amax(dM) * v + tiny                                # Ṁ, C
-    s_b = s_C * v + _amax(G) + _amax(F)                       # C q̇ + G − F
-    s_tau = sM * _amax(qdd) + s_b + tiny                      # M q̈ + C q̇ + G − F
-    s_acc = sM * _amax(acc) + s_b + _amax(Bu) + tiny          # M q̈(u) + b − F = B u
-    s_power = v * s_acc + tiny                                # q̇·(each of those terms)
+    s_C = _amax(dM) * v + tiny  # Ṁ, C
+    s_b = s_C * v + _amax(G) + _amax(F)  # C q̇ + G − F
+    s_tau = sM * _amax(qdd) + s_b + tiny  # M q̈ + C q̇ + G − F
+    s_acc = sM * _amax(acc) + s_b + _amax(Bu) + tiny  # M q̈(u) + b − F = B u
+    s_power = v * s_acc + tiny  # q̇·(each of those terms)
     return {
         "M symmetry": _amax(M - M.T) / sM,
         "min: M eig min/max": eig[0] / eig[-1],
@@ -186,8 +188,10 @@ def invariants(system, q, qd, qdd, u):
         # a Cholesky solve is backward stable: its residual is relative to ‖M‖‖q̈‖ + ‖rhs‖, and
         # the forward error of q̈ to cond(M) (q̈, or the forces' accelerations if q̈ ≈ 0)
         "fwd(ID): backward error": _amax(M @ (qdd_back - qdd)) / (sM * _amax(qdd_back) + s_tau),
-        "fwd(ID): qdd error / cond(M)": _amax(qdd_back - qdd) / (_amax(qdd) + s_tau / eig[-1] + tiny)
-        * eig[0] / eig[-1],
+        "fwd(ID): qdd error / cond(M)": _amax(qdd_back - qdd)
+        / (_amax(qdd) + s_tau / eig[-1] + tiny)
+        * eig[0]
+        / eig[-1],
         "ID(fwd(u)) = B u": _amax(tau_acc - Bu) / s_acc,
         "power balance": jnp.abs(dE_q + dE_qd - P_in - P_passive) / s_power,
         "min: dissipation -qd.F": -P_passive,
@@ -302,7 +306,7 @@ def grad_functions(name):
 
     q0, qd0 = damped.sample_q(jax.random.PRNGKey(0)), scale(spec(name).qd, n)
     raw = np.abs(np.asarray(dynamics_scaled(q0, qd0, zero_params(name), jnp.ones(n * n + n))))
-    norm = jnp.asarray(np.concatenate([np.full(n * n, raw[:n * n].max()), np.full(n, raw[n * n:].max())]))
+    norm = jnp.asarray(np.concatenate([np.full(n * n, raw[: n * n].max()), np.full(n, raw[n * n :].max())]))
 
     def dynamics(q, qd, s):
         return dynamics_scaled(q, qd, s, norm)
@@ -400,7 +404,10 @@ def grad_check(name, q, qd):
                 check_grads(roll, (q, qd, s), order=1, modes=("fwd",), eps=FD_STEP)
             _count(name, ROLLOUT_CHECKED)
         else:
-            _count(name, f"count: states without the rollout-loss check (2-step RK4 diverged, |q̇| > {ROLLOUT_GROWTH_BOUND:g}x scale)")
+            _count(
+                name,
+                f"count: states without the rollout-loss check (2-step RK4 diverged, |q̇| > {ROLLOUT_GROWTH_BOUND:g}x scale)",
+            )
     _count(name, f"count: states passing check_grads (order {GRAD_ORDER})")
 
 
@@ -436,15 +443,14 @@ def _count(name, key):
 _COUNTS: dict = {}
 
 
-
-
 def _energy_rollout(name):
     """Passive RK4 rollouts (2 states, ENERGY_STEPS steps); drift |E − E0| / max_t T."""
     _, _, passive = VARIANTS[name]
     sp = spec(name)
     q0 = passive.sample_q(jax.random.PRNGKey(7), (2,))
     qd0 = scale(sp.energy_qd, passive.n_dof) * jax.random.uniform(
-        jax.random.PRNGKey(8), (2, passive.n_dof), minval=-1, maxval=1)
+        jax.random.PRNGKey(8), (2, passive.n_dof), minval=-1, maxval=1
+    )
     traj = dynamo.simulate(passive, q0, qd0, dt=sp.dt, steps=ENERGY_STEPS, save_every=100)
     return np.asarray(_drift(passive, traj.q, traj.qd)), float(jnp.max(jnp.abs(traj.q[:, -1] - traj.q[:, 0])))
 

@@ -1,4 +1,5 @@
 """Test configuration: float64 everywhere (verification standard), shared fixtures."""
+
 import atexit
 import os
 import shutil
@@ -29,7 +30,9 @@ if "DYNAMO_PLAN_CACHE" not in os.environ:
 # suite compiles faster (docs/runtime.md#test-suite-compile-level). Inherited by the notebook
 # kernels and CLI subprocesses; DYNAMO_TEST_XLA_OPTIMIZE=1 (or a level in XLA_FLAGS) keeps
 # XLA's default.
-if os.environ.get("DYNAMO_TEST_XLA_OPTIMIZE") != "1" and "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+if os.environ.get("DYNAMO_TEST_XLA_OPTIMIZE") != "1" and "xla_backend_optimization_level" not in os.environ.get(
+    "XLA_FLAGS", ""
+):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 from dynamo._runtime import configure_xla_cpu  # noqa: E402
@@ -63,12 +66,29 @@ def phantom():
 # once), except that files sharing tests/_dynamics_kit.py's compiled programs go to the same
 # worker. Files are queued heaviest first (by run time, docs/runtime.md#test-file-order) so
 # the two workers finish together.
-_SHARED_GROUPS = {"test_properties.py": "dynamics_kit", "test_edge_cases.py": "dynamics_kit",
-                  "test_cli.py": "phantom_verification", "test_phantom.py": "phantom_verification"}
-_HEAVY_FIRST = ("test_properties.py", "test_edge_cases.py", "test_notebooks.py", "test_identify.py",
-                "test_identify_carm.py", "test_sharding.py", "test_identify_continuum.py", "test_flexpar.py",
-                "test_identify_flexpar.py", "test_crash_safety.py", "test_tune.py", "test_continuum.py",
-                "test_cli.py", "test_fast.py", "test_bench.py")
+_SHARED_GROUPS = {
+    "test_properties.py": "dynamics_kit",
+    "test_edge_cases.py": "dynamics_kit",
+    "test_cli.py": "phantom_verification",
+    "test_phantom.py": "phantom_verification",
+}
+_HEAVY_FIRST = (
+    "test_properties.py",
+    "test_edge_cases.py",
+    "test_notebooks.py",
+    "test_identify.py",
+    "test_identify_carm.py",
+    "test_sharding.py",
+    "test_identify_continuum.py",
+    "test_flexpar.py",
+    "test_identify_flexpar.py",
+    "test_crash_safety.py",
+    "test_tune.py",
+    "test_continuum.py",
+    "test_cli.py",
+    "test_fast.py",
+    "test_bench.py",
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -93,7 +113,19 @@ def pytest_collection_modifyitems(config, items):
 # (jax.clear_caches frees them even while the jitted functions live on; the persistent
 # compilation cache makes the few recompilations cheap).
 _MAPS = "/proc/self/maps"
-_MAP_LIMIT = int(os.environ.get("DYNAMO_TEST_MAP_LIMIT", "30000"))
+
+
+def _default_map_limit() -> int:
+    """Under half the kernel's per-process limit: the count is checked between tests only, and
+    one test can map thousands of regions more."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as f:
+            return max(30000, int(f.read()) * 45 // 100)
+    except (OSError, ValueError):
+        return 30000
+
+
+_MAP_LIMIT = int(os.environ.get("DYNAMO_TEST_MAP_LIMIT", _default_map_limit()))
 
 
 def _map_count() -> int:
@@ -112,3 +144,48 @@ def _release_compiled_programs():
 
         jax.clear_caches()
         gc.collect()
+
+
+# -- where the suite's time goes (opt-in) ---------------------------------------------------
+# DYNAMO_TEST_COMPILE_LOG=path appends one JSON line per test: its wall time and the seconds
+# JAX spent tracing, lowering and compiling (backend) during it, in this process (the CLI
+# subprocesses and notebook kernels a test starts are not counted). docs/testing.md says
+# how the figures were used.
+_COMPILE_LOG = os.environ.get("DYNAMO_TEST_COMPILE_LOG")
+if _COMPILE_LOG:
+    import json
+    import threading
+    import time
+
+    _EVENTS = {
+        "/jax/core/compile/backend_compile_duration": "backend",
+        "/jax/core/compile/jaxpr_trace_duration": "trace",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+    }
+    _totals = {v: 0.0 for v in _EVENTS.values()}
+    _totals_lock = threading.Lock()
+
+    def _listen(event, duration, **kw):
+        key = _EVENTS.get(event)
+        if key is not None:
+            with _totals_lock:
+                _totals[key] += duration
+
+    jax.monitoring.register_event_duration_secs_listener(_listen)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        with _totals_lock:
+            before = dict(_totals)
+        t0 = time.perf_counter()
+        yield
+        with _totals_lock:
+            after = dict(_totals)
+        record = dict(
+            test=item.nodeid,
+            wall=time.perf_counter() - t0,
+            worker=os.environ.get("PYTEST_XDIST_WORKER", ""),
+            **{k: after[k] - before[k] for k in after},
+        )
+        with open(_COMPILE_LOG, "a", encoding="utf-8") as f:
+            f.write(json.dumps(record) + "\n")

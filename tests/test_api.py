@@ -25,26 +25,45 @@ from dynamo import errors, forms, systems
 from dynamo._core import engine
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PUBLIC_MODULES = ("dynamo", "dynamo.fast", "dynamo.forms", "dynamo.identify", "dynamo.tune", "dynamo.kinematics",
-                  "dynamo.sharding", "dynamo.errors", "dynamo.systems")
+PUBLIC_MODULES = (
+    "dynamo",
+    "dynamo.fast",
+    "dynamo.forms",
+    "dynamo.identify",
+    "dynamo.tune",
+    "dynamo.kinematics",
+    "dynamo.sharding",
+    "dynamo.errors",
+    "dynamo.systems",
+)
 
 
 def _cart_pole(q, qd, p):
     x, th = q
     xd, thd = qd
-    T = 0.5 * (p["mc"] + p["mp"]) * xd ** 2 + p["mp"] * p["l"] * xd * thd * jnp.cos(th) + 0.5 * p["mp"] * p["l"] ** 2 * thd ** 2
+    T = (
+        0.5 * (p["mc"] + p["mp"]) * xd**2
+        + p["mp"] * p["l"] * xd * thd * jnp.cos(th)
+        + 0.5 * p["mp"] * p["l"] ** 2 * thd**2
+    )
     return T + p["mp"] * 9.81 * p["l"] * jnp.cos(th)
 
 
 CART = {"mc": 1.0, "mp": 0.3, "l": 0.7}
 
-_LINK = ('<link name="{0}"><inertial><origin xyz="0.1 0 0"/><mass value="{1}"/>'
-         '<inertia ixx="0.01" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-_TWO_LINK_URDF = ('<robot name="two_link"><link name="base"/>' + _LINK.format("a", 1.0) + _LINK.format("b", 0.5)
-                  + '<joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>'
-                  '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
-                  '<joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.3 0 0"/>'
-                  '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint></robot>')
+_LINK = (
+    '<link name="{0}"><inertial><origin xyz="0.1 0 0"/><mass value="{1}"/>'
+    '<inertia ixx="0.01" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+)
+_TWO_LINK_URDF = (
+    '<robot name="two_link"><link name="base"/>'
+    + _LINK.format("a", 1.0)
+    + _LINK.format("b", 0.5)
+    + '<joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>'
+    '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+    '<joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.3 0 0"/>'
+    '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint></robot>'
+)
 
 
 class _Compiles:
@@ -120,8 +139,15 @@ def test_system_methods_equal_the_eager_engine_and_take_any_batch(cart):
             "inverse_dynamics": jax.vmap(lambda a, b, c: engine.inverse_dynamics(L, a, b, c, p))(*flat),
             "energy": jax.vmap(lambda a, b: engine.energy(L, a, b, p))(*flat[:2]),
         }
-        args = {"mass_matrix": (q,), "bias": (q, qd), "gravity": (q,), "coriolis_matrix": (q, qd),
-                "forward_dynamics": (q, qd, u), "inverse_dynamics": (q, qd, u), "energy": (q, qd)}
+        args = {
+            "mass_matrix": (q,),
+            "bias": (q, qd),
+            "gravity": (q,),
+            "coriolis_matrix": (q, qd),
+            "forward_dynamics": (q, qd, u),
+            "inverse_dynamics": (q, qd, u),
+            "energy": (q, qd),
+        }
         for name, ref in eager.items():
             ref = np.asarray(ref).reshape(shape + ref.shape[1:])
             kw = {} if name in ("coriolis_matrix", "energy") else {"form": "engine"}
@@ -129,8 +155,13 @@ def test_system_methods_equal_the_eager_engine_and_take_any_batch(cart):
             assert got.shape == ref.shape, (name, shape)
             np.testing.assert_allclose(got, ref, rtol=1e-15, atol=1e-15, err_msg=f"{name} {shape}")
             if kw:
-                np.testing.assert_allclose(np.asarray(getattr(cart, name)(*args[name])), ref, rtol=1e-12,
-                                           atol=1e-12, err_msg=f"{name} {shape} auto")
+                np.testing.assert_allclose(
+                    np.asarray(getattr(cart, name)(*args[name])),
+                    ref,
+                    rtol=1e-12,
+                    atol=1e-12,
+                    err_msg=f"{name} {shape} auto",
+                )
 
 
 def test_repeat_calls_and_new_parameters_compile_nothing(cart, compiles):
@@ -168,10 +199,14 @@ def test_transformations_of_the_public_functions(cart):
     # jit and vmap of a System method and of an engine function
     np.testing.assert_allclose(jax.jit(cart.forward_dynamics)(q, qd, u), cart.forward_dynamics(q, qd, u), rtol=1e-14)
     Q = np.stack([q, qd, u])
-    np.testing.assert_allclose(jax.vmap(lambda a: cart.bias(a, qd))(Q), cart.bias(Q, np.broadcast_to(qd, Q.shape)),
-                               rtol=1e-14)
-    np.testing.assert_allclose(jax.vmap(lambda a: dynamo.bias(_cart_pole, a, qd, p))(Q),
-                               cart.bias(Q, np.broadcast_to(qd, Q.shape), form="engine"), rtol=1e-14)
+    np.testing.assert_allclose(
+        jax.vmap(lambda a: cart.bias(a, qd))(Q), cart.bias(Q, np.broadcast_to(qd, Q.shape)), rtol=1e-14
+    )
+    np.testing.assert_allclose(
+        jax.vmap(lambda a: dynamo.bias(_cart_pole, a, qd, p))(Q),
+        cart.bias(Q, np.broadcast_to(qd, Q.shape), form="engine"),
+        rtol=1e-14,
+    )
     # grad with respect to parameters and states, against central differences
     f = lambda l: jnp.sum(cart.forward_dynamics(q, qd, u, params=dict(p, l=l)) ** 2)  # noqa: E731
     h = 1e-6
@@ -182,8 +217,9 @@ def test_transformations_of_the_public_functions(cart):
     np.testing.assert_allclose(jax.grad(g)(jnp.asarray(q)), fd, rtol=1e-6)
     # jvp of M along a direction: dM = Σ_k ∂M/∂q_k v_k, against the engine's Ṁ
     _, dM = jax.jvp(lambda a: cart.mass_matrix(a, form="engine"), (jnp.asarray(q),), (jnp.asarray(qd),))
-    np.testing.assert_allclose(dM, engine.mass_matrix_dot(_cart_pole, jnp.asarray(q), jnp.asarray(qd), p),
-                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        dM, engine.mass_matrix_dot(_cart_pole, jnp.asarray(q), jnp.asarray(qd), p), rtol=1e-13, atol=1e-15
+    )
 
 
 def test_caches_let_go_of_a_users_system():
@@ -191,6 +227,7 @@ def test_caches_let_go_of_a_users_system():
     a user's system and its Lagrangian are freed with the user's last reference (the
     trigonometric plan's grid sampler is a bounded LRU of 32 Lagrangians, so the auto-form
     call below frees the system, the engine-form calls the Lagrangian too)."""
+
     def make():
         def L(q, qd, p):
             return 0.5 * p["m"] * qd @ qd - p["k"] * 0.5 * q @ q
@@ -272,16 +309,25 @@ def test_forms_are_objects_and_auto_says_why(cart):
     assert form == forms.Trigonometric() and "trigonometric polynomials" in why
     assert forms.get("trigonometric_compact") == forms.Trigonometric(compact=True)
     assert {forms.get(n) for n in forms.FORM_NAMES if n != "auto"} == {
-        forms.Engine(), forms.Linearized(), forms.Jacobian(), forms.ArticulatedBody(), forms.Trigonometric(),
-        forms.Trigonometric(compact=True)}
+        forms.Engine(),
+        forms.Linearized(),
+        forms.Jacobian(),
+        forms.ArticulatedBody(),
+        forms.Trigonometric(),
+        forms.Trigonometric(compact=True),
+    }
     # a Form object is accepted wherever a name is, and gives the same values
     q, qd, u = (x[0] for x in _rng_states(2, (1,), seed=4))
-    np.testing.assert_allclose(cart.forward_dynamics(q, qd, u, form=forms.Linearized()),
-                               cart.forward_dynamics(q, qd, u, form="engine"), rtol=1e-12)
+    np.testing.assert_allclose(
+        cart.forward_dynamics(q, qd, u, form=forms.Linearized()),
+        cart.forward_dynamics(q, qd, u, form="engine"),
+        rtol=1e-12,
+    )
     dyn = dynamo.compiled(cart, forms.Linearized())
     assert dyn is dynamo.compiled(cart, "linearized") and dyn.form == forms.Linearized()
-    np.testing.assert_allclose(dyn.forward_dynamics(q, qd, u), cart.forward_dynamics(q, qd, u, form="engine"),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        dyn.forward_dynamics(q, qd, u), cart.forward_dynamics(q, qd, u, form="engine"), rtol=1e-12
+    )
 
 
 def _bound_names(path: pathlib.Path):
@@ -311,8 +357,10 @@ def test_all_equals_what_each_public_module_exports(name):
     if name in ("dynamo", "dynamo.fast", "dynamo.forms"):
         # a re-exporting module: everything it binds is public API, and only that
         bound = _bound_names(path) - {"importlib", "Dict", "Tuple", "Optional", "Any"}
-        assert bound == declared, (f"{name}: bound but not in __all__: {sorted(bound - declared)}; "
-                                   f"in __all__ but not bound: {sorted(declared - bound)}")
+        assert bound == declared, (
+            f"{name}: bound but not in __all__: {sorted(bound - declared)}; "
+            f"in __all__ but not bound: {sorted(declared - bound)}"
+        )
 
 
 def test_no_module_imports_another_modules_private_names():
@@ -338,8 +386,10 @@ def test_import_dynamo_pulls_no_optional_package():
     Pinocchio and the benchmark harness load where they are used."""
     import sys
 
-    code = ("import sys, dynamo; print(' '.join(m for m in ('mujoco', 'matplotlib', 'tqdm', 'pinocchio', "
-            "'dynamo._bench', 'dynamo.experiments', 'dynamo.verification') if m in sys.modules))")
+    code = (
+        "import sys, dynamo; print(' '.join(m for m in ('mujoco', 'matplotlib', 'tqdm', 'pinocchio', "
+        "'dynamo._bench', 'dynamo.experiments', 'dynamo.verification') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -356,8 +406,13 @@ def test_one_rollout_in_either_layout(cart):
     first = dynamo.simulate(cart, q, qd, **kw)
     last = dynamo.simulate(cart, q.T, qd.T, layout="batch_last", unroll_stages=True, **kw)
     assert first.q.shape == (4, 4, 2) and last.q.shape == (4, 2, 4) and last.u.shape == (4, 2, 4)
-    for a, b in ((first.q, ref.q), (first.u, ref.u), (jnp.transpose(last.q, (2, 0, 1)), ref.q),
-                 (jnp.transpose(last.qd, (2, 0, 1)), ref.qd), (jnp.transpose(last.u, (2, 0, 1)), ref.u)):
+    for a, b in (
+        (first.q, ref.q),
+        (first.u, ref.u),
+        (jnp.transpose(last.q, (2, 0, 1)), ref.q),
+        (jnp.transpose(last.qd, (2, 0, 1)), ref.qd),
+        (jnp.transpose(last.u, (2, 0, 1)), ref.u),
+    ):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
     qT, qdT = dynamo.fast.rollout(cart, q.T, qd.T, dt=1e-3, steps=12, layout="batch_last")
     passive = dynamo.simulate(cart, q, qd, dt=1e-3, steps=12)
@@ -379,10 +434,14 @@ def test_a_system_read_from_a_chain_runs_the_rigid_body_forms():
     arm = serial_arm.generate(2, seed=0)
     s = arm.system
     assert s.chain is arm
-    assert forms.auto(s) == forms.ArticulatedBody() and forms.auto(s, forward_dynamics_only=True) == forms.ArticulatedBody()
+    assert (
+        forms.auto(s) == forms.ArticulatedBody()
+        and forms.auto(s, forward_dynamics_only=True) == forms.ArticulatedBody()
+    )
     q, qd, u = _rng_states(2, (3,), seed=6)
-    np.testing.assert_allclose(s.forward_dynamics(q, qd, u), s.forward_dynamics(q, qd, u, form="engine"),
-                               rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(
+        s.forward_dynamics(q, qd, u), s.forward_dynamics(q, qd, u, form="engine"), rtol=1e-11, atol=1e-11
+    )
     np.testing.assert_allclose(s.mass_matrix(q), s.mass_matrix(q, form="engine"), rtol=1e-12, atol=1e-14)
 
 

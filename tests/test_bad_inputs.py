@@ -7,6 +7,7 @@ a traceback, and that neither the results folder nor its ``.NAME.incomplete`` st
 exists afterwards. Cases already in tests/test_cli.py (malformed TOML, unknown keys, wrong
 types, unequal sweep lists, a file in the way of the output folder, ...) are not repeated.
 """
+
 import os
 import subprocess
 import sys
@@ -36,64 +37,151 @@ def one_line(err) -> str:
 # ----------------------------------------------------------------------------- API
 API_CASES = [
     # (id, call, error class, message pattern)
-    ("unknown system", lambda: systems.load("robotx"), UnknownSystemError,
-     r"unknown system 'robotx'; known systems: carm, "),
+    (
+        "unknown system",
+        lambda: systems.load("robotx"),
+        UnknownSystemError,
+        r"unknown system 'robotx'; known systems: carm, ",
+    ),
     ("system name not a string", lambda: systems.load(3), UnknownSystemError, r"unknown system 3"),
-    ("batches of different shapes", lambda: PHANTOM.bias(jnp.zeros((2, 3)), jnp.zeros((4, 3))),
-     InputError, r"q, qd must have the same batch shape, got q \(2, 3\), qd \(4, 3\)"),
-    ("q of the wrong length", lambda: FLEXPAR.mass_matrix(jnp.zeros(5)), InputError,
-     r"q must have shape \(8,\) or \(\.\.\., 8\) .*, got \(5,\)"),
-    ("q as text", lambda: PHANTOM.mass_matrix("0 0 0"), InputError,
-     r"q must be a numeric array of shape \(\.\.\., 3\), got str .0 0 0."),
-    ("complex dtype", lambda: PHANTOM.gravity(jnp.array([1j, 0j, 0j])), InputError,
-     r"q must be a real floating-point array, got dtype complex"),
-    ("boolean dtype", lambda: PHANTOM.energy(jnp.zeros(3), jnp.array([True, False, True])), InputError,
-     r"qd must be a real floating-point array, got dtype bool"),
-    ("NaN in q", lambda: CARM.mass_matrix(jnp.array([0.1, 0.0, np.nan, 0.0, 0.0, 0.0])), InputError,
-     r"q contains a non-finite value \(NaN or inf\) at index \[2\]"),
-    ("inf in qdd", lambda: PHANTOM.inverse_dynamics(jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, np.inf])),
-     InputError, r"qdd contains a non-finite value"),
-    ("input of the generalized-force size for an input-mapped system",
-     lambda: FLEXPAR.forward_dynamics(jnp.zeros(8), jnp.zeros(8), jnp.zeros(8)), InputError,
-     r"u must have shape \(3,\) or \(\.\.\., 3\) .*, got \(8,\)"),
-    ("missing param", lambda: PHANTOM.gravity(jnp.zeros(3), {k: v for k, v in PHANTOM.params.items() if k != "l1"}),
-     ParameterError, r"params for system 'phantom' miss key\(s\): l1"),
-    ("extra param", lambda: CARM.gravity(jnp.zeros(6), {**CARM.params, "m7": 1.0}), ParameterError,
-     r"unknown key\(s\): m7"),
-    ("negative mass", lambda: CARM.mass_matrix(jnp.zeros(6), params={**CARM.params, "m3": -2.0}), ParameterError,
-     r"param 'm3' of system 'carm' must be positive, got -2.0"),
-    ("negative length", lambda: PHANTOM.mass_matrix(jnp.zeros(3), params={**PHANTOM.params, "l2": -0.1}),
-     ParameterError, r"param 'l2' of system 'phantom' must be positive"),
-    ("param as text", lambda: FLEXPAR.gravity(jnp.zeros(8), {**FLEXPAR.params, "K1": "stiff"}), ParameterError,
-     r"param 'K1' of system 'flexpar' must be a real number, got 'stiff'"),
-    ("NaN param", lambda: PHANTOM.gravity(jnp.zeros(3), {**PHANTOM.params, "g": float("nan")}), ParameterError,
-     r"param 'g' of system 'phantom' must be finite"),
-    ("param with a batch axis in a one-state call",
-     lambda: PHANTOM.mass_matrix(jnp.zeros(3), params={**PHANTOM.params, "ma": jnp.array([0.1, 0.2])}),
-     ParameterError, r"param 'ma' of system 'phantom' must have shape \(\) for one state, got shape \(2,\)"),
-    ("simulate: dt as text", lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt="1e-3", steps=2),
-     InputError, r"dt must be a positive finite time step in s, got '1e-3'"),
-    ("simulate: policy returns the wrong shape",
-     lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt=1e-3, steps=2, policy=lambda t, x, p: x[:2]),
-     InputError, r"policy\(t, x, policy_params\) must return the input u of shape \(3,\), got shape \(2,\)"),
-    ("simulate: policy returns text",
-     lambda: dynamo.simulate(FLEXPAR, jnp.zeros(8), jnp.zeros(8), dt=1e-3, steps=2, policy=lambda t, x, p: "up"),
-     InputError, r"policy\(t, x, policy_params\) must return the input u of shape \(3,\)"),
-    ("simulate: unknown integrator",
-     lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt=1e-3, steps=2, method="euler"),
-     InputError, r"method must be one of rk4, rk38, midpoint, got 'euler'"),
-    ("non-positive-definite inertia to the identification API (PHANToM)",
-     lambda: PHANTOM.identification.physical_inverse({**PHANTOM.params, "Iczz": 10.0}), ParameterError,
-     r"phantom segment\(s\) C are not physically realizable"),
-    ("non-positive-definite inertia to the identification API (C-Arm)",
-     lambda: CARM.identification.physical_inverse({**CARM.params, "I2xx": -1.0}), ParameterError,
-     r"carm links \[2\] are not physically realizable"),
-    ("identification of a system without an identification spec",
-     lambda: identify.true_pi(dynamo.System("bare", ("x",), lambda q, qd, p: 0.5 * qd @ qd, {})),
-     ParameterError, r"system 'bare' declares no identification parameters"),
-    ("IK targets with NaN",
-     lambda: dynamo.solve_ik(lambda q: jnp.eye(4), jnp.full((1, 4, 4), np.nan), [-1.0], [1.0]), InputError,
-     r"targets contain NaN or inf"),
+    (
+        "batches of different shapes",
+        lambda: PHANTOM.bias(jnp.zeros((2, 3)), jnp.zeros((4, 3))),
+        InputError,
+        r"q, qd must have the same batch shape, got q \(2, 3\), qd \(4, 3\)",
+    ),
+    (
+        "q of the wrong length",
+        lambda: FLEXPAR.mass_matrix(jnp.zeros(5)),
+        InputError,
+        r"q must have shape \(8,\) or \(\.\.\., 8\) .*, got \(5,\)",
+    ),
+    (
+        "q as text",
+        lambda: PHANTOM.mass_matrix("0 0 0"),
+        InputError,
+        r"q must be a numeric array of shape \(\.\.\., 3\), got str .0 0 0.",
+    ),
+    (
+        "complex dtype",
+        lambda: PHANTOM.gravity(jnp.array([1j, 0j, 0j])),
+        InputError,
+        r"q must be a real floating-point array, got dtype complex",
+    ),
+    (
+        "boolean dtype",
+        lambda: PHANTOM.energy(jnp.zeros(3), jnp.array([True, False, True])),
+        InputError,
+        r"qd must be a real floating-point array, got dtype bool",
+    ),
+    (
+        "NaN in q",
+        lambda: CARM.mass_matrix(jnp.array([0.1, 0.0, np.nan, 0.0, 0.0, 0.0])),
+        InputError,
+        r"q contains a non-finite value \(NaN or inf\) at index \[2\]",
+    ),
+    (
+        "inf in qdd",
+        lambda: PHANTOM.inverse_dynamics(jnp.zeros(3), jnp.zeros(3), jnp.array([0.0, 0.0, np.inf])),
+        InputError,
+        r"qdd contains a non-finite value",
+    ),
+    (
+        "input of the generalized-force size for an input-mapped system",
+        lambda: FLEXPAR.forward_dynamics(jnp.zeros(8), jnp.zeros(8), jnp.zeros(8)),
+        InputError,
+        r"u must have shape \(3,\) or \(\.\.\., 3\) .*, got \(8,\)",
+    ),
+    (
+        "missing param",
+        lambda: PHANTOM.gravity(jnp.zeros(3), {k: v for k, v in PHANTOM.params.items() if k != "l1"}),
+        ParameterError,
+        r"params for system 'phantom' miss key\(s\): l1",
+    ),
+    (
+        "extra param",
+        lambda: CARM.gravity(jnp.zeros(6), {**CARM.params, "m7": 1.0}),
+        ParameterError,
+        r"unknown key\(s\): m7",
+    ),
+    (
+        "negative mass",
+        lambda: CARM.mass_matrix(jnp.zeros(6), params={**CARM.params, "m3": -2.0}),
+        ParameterError,
+        r"param 'm3' of system 'carm' must be positive, got -2.0",
+    ),
+    (
+        "negative length",
+        lambda: PHANTOM.mass_matrix(jnp.zeros(3), params={**PHANTOM.params, "l2": -0.1}),
+        ParameterError,
+        r"param 'l2' of system 'phantom' must be positive",
+    ),
+    (
+        "param as text",
+        lambda: FLEXPAR.gravity(jnp.zeros(8), {**FLEXPAR.params, "K1": "stiff"}),
+        ParameterError,
+        r"param 'K1' of system 'flexpar' must be a real number, got 'stiff'",
+    ),
+    (
+        "NaN param",
+        lambda: PHANTOM.gravity(jnp.zeros(3), {**PHANTOM.params, "g": float("nan")}),
+        ParameterError,
+        r"param 'g' of system 'phantom' must be finite",
+    ),
+    (
+        "param with a batch axis in a one-state call",
+        lambda: PHANTOM.mass_matrix(jnp.zeros(3), params={**PHANTOM.params, "ma": jnp.array([0.1, 0.2])}),
+        ParameterError,
+        r"param 'ma' of system 'phantom' must have shape \(\) for one state, got shape \(2,\)",
+    ),
+    (
+        "simulate: dt as text",
+        lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt="1e-3", steps=2),
+        InputError,
+        r"dt must be a positive finite time step in s, got '1e-3'",
+    ),
+    (
+        "simulate: policy returns the wrong shape",
+        lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt=1e-3, steps=2, policy=lambda t, x, p: x[:2]),
+        InputError,
+        r"policy\(t, x, policy_params\) must return the input u of shape \(3,\), got shape \(2,\)",
+    ),
+    (
+        "simulate: policy returns text",
+        lambda: dynamo.simulate(FLEXPAR, jnp.zeros(8), jnp.zeros(8), dt=1e-3, steps=2, policy=lambda t, x, p: "up"),
+        InputError,
+        r"policy\(t, x, policy_params\) must return the input u of shape \(3,\)",
+    ),
+    (
+        "simulate: unknown integrator",
+        lambda: dynamo.simulate(PHANTOM, jnp.zeros(3), jnp.zeros(3), dt=1e-3, steps=2, method="euler"),
+        InputError,
+        r"method must be one of rk4, rk38, midpoint, got 'euler'",
+    ),
+    (
+        "non-positive-definite inertia to the identification API (PHANToM)",
+        lambda: PHANTOM.identification.physical_inverse({**PHANTOM.params, "Iczz": 10.0}),
+        ParameterError,
+        r"phantom segment\(s\) C are not physically realizable",
+    ),
+    (
+        "non-positive-definite inertia to the identification API (C-Arm)",
+        lambda: CARM.identification.physical_inverse({**CARM.params, "I2xx": -1.0}),
+        ParameterError,
+        r"carm links \[2\] are not physically realizable",
+    ),
+    (
+        "identification of a system without an identification spec",
+        lambda: identify.true_pi(dynamo.System("bare", ("x",), lambda q, qd, p: 0.5 * qd @ qd, {})),
+        ParameterError,
+        r"system 'bare' declares no identification parameters",
+    ),
+    (
+        "IK targets with NaN",
+        lambda: dynamo.solve_ik(lambda q: jnp.eye(4), jnp.full((1, 4, 4), np.nan), [-1.0], [1.0]),
+        InputError,
+        r"targets contain NaN or inf",
+    ),
 ]
 
 
@@ -123,9 +211,11 @@ def _leg1_stretched():
     return p, theta
 
 
-CONTROLLER_IDS = ("singular pose given to the parallel manipulator's controller",
-                  "unreachable pose given to the parallel manipulator's controller",
-                  "parallel manipulator that cannot be assembled")
+CONTROLLER_IDS = (
+    "singular pose given to the parallel manipulator's controller",
+    "unreachable pose given to the parallel manipulator's controller",
+    "parallel manipulator that cannot be assembled",
+)
 
 
 def test_singular_pose_to_the_controller():
@@ -172,32 +262,72 @@ qd_max = 0.5
 
 CONFIG_CASES = [
     # (id, config text, --out (None: tmp/out), message on stderr)
-    ("NaN in a config", SMALL.replace("qd_max = 0.5", "qd_max = nan"), None,
-     "'initial.qd_max' must be a finite number, got nan"),
-    ("infinity in a sweep", SMALL + '[sweep]\n"initial.qd_max" = [0.5, inf]\n', None,
-     "'sweep.initial.qd_max[1]' must be a finite number, got inf"),
-    ("negative mass in a config", SMALL + "[params]\nmbe = -0.2\n", None,
-     "param 'mbe' of system 'phantom' must be positive, got -0.2"),
-    ("negative length in a sweep", SMALL + '[sweep]\n"params.l1" = [0.2, -0.2]\n', None,
-     "param 'l1' of system 'phantom' must be positive, got -0.2 (sweep point 1)"),
-    ("text among the initial bounds",
-     SMALL.replace("qd_max = 0.5", 'qd_max = 0.5\nq_low = ["a", 0, 0]\nq_high = [1, 1, 1]'), None,
-     "'initial.q_low[0]' must be a number, got 'a'"),
-    ("initial bounds the wrong way round",
-     SMALL.replace("qd_max = 0.5", "qd_max = 0.5\nq_low = [0, 0.5, 0]\nq_high = [1, 0.2, 1]"), None,
-     "'initial.q_low[1]' = 0.5 exceeds 'initial.q_high[1]' = 0.2"),
-    ("integer key given a fraction", SMALL.replace("steps = 20", "steps = 20.5"), None,
-     "'rollout.steps' must be an integer, got 20.5"),
-    ("malformed TOML: unterminated string", SMALL.replace('system = "phantom"', 'system = "phantom'), None,
-     "malformed TOML"),
-    ("unknown key in another experiment kind",
-     'experiment = "flexpar"\n[simulation]\ndtt = 1e-4\n', None,
-     "unknown key 'simulation.dtt'"),
-    ("sweep lists of different length (product mode does not need equal lengths, zip does)",
-     SMALL + '[sweep]\n"params.mbe" = [0.2, 0.3]\n"params.l1" = [0.2, 0.21, 0.22]\n', None,
-     "sweep lists must have equal lengths with sweep_mode = 'zip' (params.mbe: 2, params.l1: 3)"),
-    ("unwritable output folder (a read-only file system)", SMALL, "/sys/dynamo-test-out",
-     "output folder /sys is not writable"),
+    (
+        "NaN in a config",
+        SMALL.replace("qd_max = 0.5", "qd_max = nan"),
+        None,
+        "'initial.qd_max' must be a finite number, got nan",
+    ),
+    (
+        "infinity in a sweep",
+        SMALL + '[sweep]\n"initial.qd_max" = [0.5, inf]\n',
+        None,
+        "'sweep.initial.qd_max[1]' must be a finite number, got inf",
+    ),
+    (
+        "negative mass in a config",
+        SMALL + "[params]\nmbe = -0.2\n",
+        None,
+        "param 'mbe' of system 'phantom' must be positive, got -0.2",
+    ),
+    (
+        "negative length in a sweep",
+        SMALL + '[sweep]\n"params.l1" = [0.2, -0.2]\n',
+        None,
+        "param 'l1' of system 'phantom' must be positive, got -0.2 (sweep point 1)",
+    ),
+    (
+        "text among the initial bounds",
+        SMALL.replace("qd_max = 0.5", 'qd_max = 0.5\nq_low = ["a", 0, 0]\nq_high = [1, 1, 1]'),
+        None,
+        "'initial.q_low[0]' must be a number, got 'a'",
+    ),
+    (
+        "initial bounds the wrong way round",
+        SMALL.replace("qd_max = 0.5", "qd_max = 0.5\nq_low = [0, 0.5, 0]\nq_high = [1, 0.2, 1]"),
+        None,
+        "'initial.q_low[1]' = 0.5 exceeds 'initial.q_high[1]' = 0.2",
+    ),
+    (
+        "integer key given a fraction",
+        SMALL.replace("steps = 20", "steps = 20.5"),
+        None,
+        "'rollout.steps' must be an integer, got 20.5",
+    ),
+    (
+        "malformed TOML: unterminated string",
+        SMALL.replace('system = "phantom"', 'system = "phantom'),
+        None,
+        "malformed TOML",
+    ),
+    (
+        "unknown key in another experiment kind",
+        'experiment = "flexpar"\n[simulation]\ndtt = 1e-4\n',
+        None,
+        "unknown key 'simulation.dtt'",
+    ),
+    (
+        "sweep lists of different length (product mode does not need equal lengths, zip does)",
+        SMALL + '[sweep]\n"params.mbe" = [0.2, 0.3]\n"params.l1" = [0.2, 0.21, 0.22]\n',
+        None,
+        "sweep lists must have equal lengths with sweep_mode = 'zip' (params.mbe: 2, params.l1: 3)",
+    ),
+    (
+        "unwritable output folder (a read-only file system)",
+        SMALL,
+        "/sys/dynamo-test-out",
+        "output folder /sys is not writable",
+    ),
 ]
 
 
@@ -233,8 +363,14 @@ def test_cli_subprocess_exit_status_and_one_line(tmp_path, case):
     cfg = _write(tmp_path, text)
     out = out or str(tmp_path / "out")
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.run([sys.executable, "-m", "dynamo.cli", "run", cfg, "--out", out, "--no-progress"],
-                          capture_output=True, text=True, env=env, cwd=str(tmp_path), timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dynamo.cli", "run", cfg, "--out", out, "--no-progress"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=str(tmp_path),
+        timeout=300,
+    )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and message in proc.stderr, proc.stderr
     assert proc.stdout == ""

@@ -3,6 +3,7 @@
 Runs the --quick configuration (dynamo, closed form, MuJoCo C, Pinocchio) on the 2-link
 generated arm and, for q̈ only, the PHANToM, with a batch of 4, so it stays small.
 """
+
 import json
 import os
 
@@ -45,13 +46,24 @@ def test_records_have_the_schema(result):
     impls = {r["impl"] for r in records}
     assert impls == {"dynamo", "closed_form", "mujoco", "pinocchio"}
     metrics = {r["metric"] for r in records}
-    assert {"rollout_steps_per_s", "forward_dynamics_states_per_s", "rollout_compile_s",
-            "grad_rollout_s", "grad_rollout_peak_bytes"} <= metrics
+    assert {
+        "rollout_steps_per_s",
+        "forward_dynamics_states_per_s",
+        "rollout_compile_s",
+        "grad_rollout_s",
+        "grad_rollout_peak_bytes",
+    } <= metrics
     assert "compilation_cache" in records[0] and records[0]["steps"] == 10
     variants = {(r["system"], r["variant"]) for r in records if r["impl"] == "dynamo"}
-    assert {("arm2", "engine"), ("arm2", "jacobian"), ("arm2", "jacobian_batch_last"), ("arm2", "aba"),
-            ("arm2", "aba_batch_last"),
-            ("phantom", "engine"), ("phantom", "linearized")} <= variants
+    assert {
+        ("arm2", "engine"),
+        ("arm2", "jacobian"),
+        ("arm2", "jacobian_batch_last"),
+        ("arm2", "aba"),
+        ("arm2", "aba_batch_last"),
+        ("phantom", "engine"),
+        ("phantom", "linearized"),
+    } <= variants
 
 
 def test_markdown_has_ratios_to_each_baseline(result):
@@ -67,14 +79,17 @@ def test_markdown_has_ratios_to_each_baseline(result):
     assert os.path.getsize(os.path.join(out, "rollout_vs_batch.png")) > 1000
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--systems", "robotX"], "unknown system 'robotX'"),
-    (["--batches", "4,x"], "--batches must be comma-separated"),
-    (["--batches", "0"], "--batches must be comma-separated integers"),
-    (["--impls", "drake"], "unknown impl 'drake'"),
-    (["--dtypes", "float16"], "unknown dtype 'float16'"),
-    (["--variants", "fastest"], "unknown variant 'fastest'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--systems", "robotX"], "unknown system 'robotX'"),
+        (["--batches", "4,x"], "--batches must be comma-separated"),
+        (["--batches", "0"], "--batches must be comma-separated integers"),
+        (["--impls", "drake"], "unknown impl 'drake'"),
+        (["--dtypes", "float16"], "unknown dtype 'float16'"),
+        (["--variants", "fastest"], "unknown variant 'fastest'"),
+    ],
+)
 def test_bad_input_is_one_line(tmp_path, capsys, argv, message):
     out = str(tmp_path / "never")
     assert main(["bench", "--quick", "--out", out] + argv) == 2
@@ -92,9 +107,29 @@ def test_sharded_variants_on_two_cpu_devices(tmp_path):
     out = str(tmp_path / "sharded")
     env = dict(os.environ, JAX_NUM_CPU_DEVICES="2", JAX_PLATFORMS="cpu")
     env.pop("JAX_COMPILATION_CACHE_DIR", None)  # 2-device programs: kept out of the run's shared cache
-    run = subprocess.run([sys.executable, "-m", "dynamo.cli", "bench", "--quick", "--systems", "arm2",
-                          "--impls", "dynamo", "--variants", "aba,aba_sharded,aba_batch_last_sharded",
-                          "--batches", "4", "--out", out], env=env, capture_output=True, text=True, timeout=600)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dynamo.cli",
+            "bench",
+            "--quick",
+            "--systems",
+            "arm2",
+            "--impls",
+            "dynamo",
+            "--variants",
+            "aba,aba_sharded,aba_batch_last_sharded",
+            "--batches",
+            "4",
+            "--out",
+            out,
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stderr[-3000:]
     with open(os.path.join(out, "bench.json")) as f:
         records = json.load(f)

@@ -5,6 +5,7 @@ call in dynamo.verification.carm); MJX and Pinocchio load the MJCF that
 ``dynamo export-mjcf carm`` writes. Relative errors are per entry, as defined in
 dynamo.verification.carm (matrices: |ΔM_ij| / √(M_ii M_jj)).
 """
+
 import os
 
 import jax
@@ -72,6 +73,7 @@ def test_tolerances_are_the_issue_s(rows):
 # ---------------------------------------------------------------------------
 # Independent engines on the exported MJCF
 # ---------------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def mjcf_path(tmp_path_factory):
@@ -171,6 +173,7 @@ def test_mujoco_stores_the_full_inertia_tensor(mjcf_path):
 # The rigid-body description and the Link 1 erratum
 # ---------------------------------------------------------------------------
 
+
 def test_body_description_reproduces_link_transforms():
     """parent · (pos, rot) · Trans_z(d1) / Rot_z(θ_i) chained = carm_kinematics.link_transforms."""
     from dynamo._core.kinematics import rotation_about, transform
@@ -244,6 +247,7 @@ def test_registry_and_sampler():
 # Torque study (a short version of configs/carm_torques.toml)
 # ---------------------------------------------------------------------------
 
+
 def test_torque_trajectory_is_consistent():
     """Continuation IK on the Table 3.5 path: exact pose, q̇/q̈ consistent with q(t), and the
     torques equal MuJoCo's inverse dynamics."""
@@ -261,7 +265,7 @@ def test_torque_trajectory_is_consistent():
     # 5-point central differences (error ~ dt⁴), away from the corners where the jerk jumps
     near_corner = np.zeros(len(t), bool)
     for c in range(0, len(t), 100):
-        near_corner[max(c - 2, 0):c + 3] = True
+        near_corner[max(c - 2, 0) : c + 3] = True
     inner = np.where(~near_corner)[0]
     dt = t[1] - t[0]
 

@@ -54,7 +54,8 @@ def test_candidates_contain_the_true_solution(cases):
     # At the true d1 one closed-form candidate (Tables 3.1 / 3.2) IS the joint vector.
     q, T = cases
     cand = jax.jit(jax.vmap(lambda d, t: carm_ik.closed_form_candidates(d, t, P)))(
-        jnp.asarray(q[:, 0]), jnp.asarray(T[:32]))
+        jnp.asarray(q[:, 0]), jnp.asarray(T[:32])
+    )
     d = np.abs(np.asarray(cand) - q[:, None, :])
     d[..., 1:] = np.abs((d[..., 1:] + np.pi) % (2 * np.pi) - np.pi)
     worst = d.max(-1)  # (32, 8)
@@ -121,7 +122,9 @@ def test_eq_3_16b_printed_form_is_wrong(cases):
 @pytest.fixture(scope="module")
 def dls_solver():
     # restarts with the first pass's static settings and shape: one compilation only
-    return make_carm_dls_solver(jacobian="autodiff", restarts=3, restart_seeds=4, restart_iterations=8, restart_chunk=64, chunk=64)
+    return make_carm_dls_solver(
+        jacobian="autodiff", restarts=3, restart_seeds=4, restart_iterations=8, restart_chunk=64, chunk=64
+    )
 
 
 def test_dls_round_trip_limits_and_unreachable(dls_solver):
@@ -152,8 +155,19 @@ def test_generic_solver_other_robot_and_bad_input():
     lo, hi = np.array([-np.pi, -2.5]), np.array([np.pi, 2.5])
     q = jnp.array([[0.3, 1.0], [-2.0, -0.7], [3.0, 2.4]])
     T = jax.vmap(fk2)(q)
-    r = solve_ik(fk2, T, lo, hi, n_seeds=2, n_candidates=64, restarts=2, restart_seeds=2,
-                 restart_iterations=8, restart_chunk=3, chunk=3)
+    r = solve_ik(
+        fk2,
+        T,
+        lo,
+        hi,
+        n_seeds=2,
+        n_candidates=64,
+        restarts=2,
+        restart_seeds=2,
+        restart_iterations=8,
+        restart_chunk=3,
+        chunk=3,
+    )
     assert bool(np.all(np.asarray(r.success)))
     assert np.all(np.asarray(r.q) >= lo) and np.all(np.asarray(r.q) <= hi)
     with pytest.raises(InputError):

@@ -174,8 +174,14 @@ def _singular_examples(rng, n_per_row=8):
     out = []
     for row in SINGULAR_POSES:
         for _ in range(n_per_row):
-            q = {"d1": rng.uniform(0, 2), "th2": rng.uniform(-3, 3), "th3": rng.uniform(-1.4, 2),
-                 "th4": rng.uniform(-3, 1.1), "th5": rng.uniform(-3, 3), "th6": rng.uniform(-3, 3)}
+            q = {
+                "d1": rng.uniform(0, 2),
+                "th2": rng.uniform(-3, 3),
+                "th3": rng.uniform(-1.4, 2),
+                "th4": rng.uniform(-3, 1.1),
+                "th5": rng.uniform(-3, 3),
+                "th6": rng.uniform(-3, 3),
+            }
             c34 = None
             for cond in row:
                 if cond[0] == "C34":

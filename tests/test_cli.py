@@ -1,4 +1,5 @@
 """The command line, experiment configs and results folders."""
+
 import glob
 import json
 import os
@@ -91,12 +92,20 @@ def small_run(tmp_path_factory):
 
 def test_run_writes_complete_results(small_run):
     tmp, _, out = small_run
-    assert sorted(os.listdir(out)) == ["config.json", "config.toml", "energy_drift.png", "metrics.json", "q.png",
-                                       "trajectory.npz"]
+    assert sorted(os.listdir(out)) == [
+        "config.json",
+        "config.toml",
+        "energy_drift.png",
+        "metrics.json",
+        "q.png",
+        "trajectory.npz",
+    ]
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n_rollouts"] == 4  # 2 sweep points (zip) x batch 2, one vmapped batch
     assert [p["values"] for p in metrics["points"]] == [
-        {"params.mbe": 0.2359, "initial.qd_max": 0.5}, {"params.mbe": 0.5, "initial.qd_max": 1.0}]
+        {"params.mbe": 0.2359, "initial.qd_max": 0.5},
+        {"params.mbe": 0.5, "initial.qd_max": 1.0},
+    ]
     # RK4 at dt = 1 ms over 0.2 s conserves energy to ~1e-10 of the kinetic energy scale
     assert metrics["energy_drift_max"] < 1e-8
     resolved = json.loads((out / "config.json").read_text())
@@ -134,7 +143,8 @@ def test_run_keeps_the_trajectories(small_run):
         metrics = json.loads((out / "metrics.json").read_text())
         assert float(d["energy_drift"].max()) == metrics["energy_drift_max"]
         assert [float(d["energy_drift"][i].max()) for i in range(2)] == [
-            p["energy_drift_max"] for p in metrics["points"]]
+            p["energy_drift_max"] for p in metrics["points"]
+        ]
 
 
 def test_refuses_to_overwrite(small_run, capsys):
@@ -151,8 +161,8 @@ BAD_CONFIGS = [
     (SMALL.replace("dt = 1e-3", "dt = -1e-3"), "'rollout.dt' must be positive"),
     (SMALL.replace("dt = 1e-3\n", ""), "missing required key 'rollout.dt'"),
     (SMALL.replace('system = "phantom"', 'system = "phantomx"'), "unknown system 'phantomx'"),
-    (SMALL.replace("[initial]", '[params]\nmass = 1.0\n[initial]'), "unknown key 'params.mass'"),
-    (SMALL.replace('[0.5, 1.0]', '[0.5, 1.0, 2.0]'), "sweep lists must have equal lengths"),
+    (SMALL.replace("[initial]", "[params]\nmass = 1.0\n[initial]"), "unknown key 'params.mass'"),
+    (SMALL.replace("[0.5, 1.0]", "[0.5, 1.0, 2.0]"), "sweep lists must have equal lengths"),
     (SMALL.replace('"params.mbe"', '"rollout.dt"'), "cannot sweep 'sweep.rollout.dt'"),
     (SMALL.replace('experiment = "rollout"', 'experiment = "dance"'), "'experiment' must be one of"),
     (SMALL.replace("[rollout]", "[rollout"), "malformed TOML"),

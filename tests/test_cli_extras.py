@@ -1,5 +1,6 @@
 """Optional dependencies: the core needs jax, numpy and optax; matplotlib, tqdm and mujoco are
 extras, and where one is missing the CLI names the extra to install, in one line."""
+
 import os
 import subprocess
 import sys
@@ -43,10 +44,13 @@ def test_require_names_the_extra(monkeypatch):
         require("mujoco.mjx", "mjx", alternative="skip")
 
 
-@pytest.mark.parametrize("missing, argv, message", [
-    ("matplotlib", ["--no-progress"], "plots need matplotlib: pip install 'dynamo[plot]'"),
-    ("tqdm", [], "progress bars need tqdm: pip install 'dynamo[progress]' (or pass --no-progress)"),
-])
+@pytest.mark.parametrize(
+    "missing, argv, message",
+    [
+        ("matplotlib", ["--no-progress"], "plots need matplotlib: pip install 'dynamo[plot]'"),
+        ("tqdm", [], "progress bars need tqdm: pip install 'dynamo[progress]' (or pass --no-progress)"),
+    ],
+)
 def test_run_names_the_missing_extra_before_any_work(tmp_path, monkeypatch, capsys, missing, argv, message):
     from dynamo.experiments import rollout
 
@@ -67,15 +71,19 @@ def test_export_mjcf_and_verify_name_the_missing_extra(tmp_path, monkeypatch, ca
     _missing(monkeypatch, "mujoco")
     assert cli.main(["export-mjcf", "carm", "-o", str(tmp_path / "carm.xml")]) == 2
     assert capsys.readouterr().err == (
-        "dynamo export-mjcf: error: MJCF exports need mujoco: pip install 'dynamo[mujoco]'\n")
+        "dynamo export-mjcf: error: MJCF exports need mujoco: pip install 'dynamo[mujoco]'\n"
+    )
     assert not (tmp_path / "carm.xml").exists()
     assert cli.main(["verify", "carm", "--out", str(tmp_path / "v")]) == 2
-    assert capsys.readouterr().err == ("dynamo verify: error: the carm checks (against MuJoCo) need mujoco: "
-                                       "pip install 'dynamo[mujoco]' (or verify other systems)\n")
+    assert capsys.readouterr().err == (
+        "dynamo verify: error: the carm checks (against MuJoCo) need mujoco: "
+        "pip install 'dynamo[mujoco]' (or verify other systems)\n"
+    )
     _missing(monkeypatch, "matplotlib")
     assert cli.main(["verify", "phantom", "--out", str(tmp_path / "v")]) == 2
-    assert capsys.readouterr().err == ("dynamo verify: error: the report's plots need matplotlib: "
-                                       "pip install 'dynamo[plot]'\n")
+    assert capsys.readouterr().err == (
+        "dynamo verify: error: the report's plots need matplotlib: pip install 'dynamo[plot]'\n"
+    )
     assert not (tmp_path / "v").exists()
 
 
@@ -84,8 +92,11 @@ def test_identify_with_the_mujoco_engine_names_the_extra(tmp_path, monkeypatch):
     from dynamo.experiments import prepare_config
 
     _missing(monkeypatch, "mujoco")
-    with pytest.raises(ConfigError, match=r"runs with tracking.engine = 'mujoco' need mujoco: "
-                                          r"pip install 'dynamo\[mujoco\]'$"):
+    with pytest.raises(
+        ConfigError,
+        match=r"runs with tracking.engine = 'mujoco' need mujoco: "
+        r"pip install 'dynamo\[mujoco\]'$",
+    ):
         prepare_config(os.path.join(ROOT, "configs", "identify_carm.toml"))
 
 

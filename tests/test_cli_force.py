@@ -1,6 +1,7 @@
 """`dynamo run --force`: an existing results folder is replaced only once the new run has
 finished (new results staged in `.NAME.incomplete`, old folder renamed aside, new one
 renamed in, old one deleted); a failed run leaves the old folder as it was."""
+
 import json
 import os
 import shutil
@@ -103,7 +104,10 @@ def test_without_force_the_error_names_the_option(old, tmp_path, capsys):
     before = _snapshot(old)
     assert cli.main(["run", _config(tmp_path, 2), "--out", str(old)]) == 2
     err = capsys.readouterr().err
-    assert err == f"dynamo run: error: output folder {old} already exists; choose another --out or use --force to replace it\n"
+    assert (
+        err
+        == f"dynamo run: error: output folder {old} already exists; choose another --out or use --force to replace it\n"
+    )
     assert _snapshot(old) == before
 
 

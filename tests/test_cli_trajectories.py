@@ -1,5 +1,6 @@
 """`dynamo run` keeps the rollouts it computed as trajectory.npz (the rollout kind is tested in
 test_cli.py; here the continuum kind: several systems and a sweep, stacked)."""
+
 import json
 import os
 

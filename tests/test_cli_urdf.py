@@ -6,6 +6,7 @@ Oracles: MuJoCo's ``mj_fullM``/``qfrc_bias`` and Pinocchio's CRBA/RNEA/ABA, each
 file itself. Everything in process (``cli.main``), so the loaded systems' compiled programs
 are shared between verify and export (dynamo._verify_file.load keeps them per file).
 """
+
 import importlib.metadata
 
 import mujoco
@@ -15,9 +16,12 @@ import pytest
 from dynamo import _mjcf, _verify_file, cli, systems
 
 ROBOTS = importlib.metadata.distribution("example-robot-data").locate_file(
-    "cmeel.prefix/share/example-robot-data/robots")
-URDF = {"ur5": str(ROBOTS / "ur_description/urdf/ur5_robot.urdf"),
-        "panda": str(ROBOTS / "panda_description/urdf/panda.urdf")}
+    "cmeel.prefix/share/example-robot-data/robots"
+)
+URDF = {
+    "ur5": str(ROBOTS / "ur_description/urdf/ur5_robot.urdf"),
+    "panda": str(ROBOTS / "panda_description/urdf/panda.urdf"),
+}
 STATES = 12
 
 BROKEN = """<robot name="broken">
@@ -57,7 +61,7 @@ def test_verify_urdf_passes_and_prints_the_table(robot, capsys):
     out = capsys.readouterr().out
     assert "MuJoCo" in out and "Pinocchio" in out and "PASS: 10 passed, 0 failed" in out
     for label in ("M(q)", "C(q,qd) qd + G(q)", "G(q)", "qdd (forward dynamics)", "tau (inverse dynamics)"):
-        errors = [float(x) for x in _table_line(out, label)[len(label):].split()]
+        errors = [float(x) for x in _table_line(out, label)[len(label) :].split()]
         assert len(errors) == 2 and max(errors) < 1e-9, (label, errors)
 
 
@@ -117,9 +121,16 @@ def test_export_writes_given_params_and_joint_terms(tmp_path):
     system = _verify_file.load(URDF["ur5"], "urdf")
     j, b = system.q_names[1], system.chain.body_names[1]
     params = dict(system.params)
-    params.update({f"{j}/armature": 0.1, f"{j}/damping": 2.0, f"{j}/friction": 0.5, f"{b}/m": 2 * params[f"{b}/m"],
-                   **{f"{b}/m{a}": 2 * params[f"{b}/m{a}"] for a in "xyz"},
-                   **{f"{b}/{k}": 2 * params[f"{b}/{k}"] for k in ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")}})
+    params.update(
+        {
+            f"{j}/armature": 0.1,
+            f"{j}/damping": 2.0,
+            f"{j}/friction": 0.5,
+            f"{b}/m": 2 * params[f"{b}/m"],
+            **{f"{b}/m{a}": 2 * params[f"{b}/m{a}"] for a in "xyz"},
+            **{f"{b}/{k}": 2 * params[f"{b}/{k}"] for k in ("Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz")},
+        }
+    )
     path = str(tmp_path / "ur5_identified.xml")
     import dynamo
 

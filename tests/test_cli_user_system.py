@@ -1,5 +1,6 @@
 """A config may name a user's system as "module:attribute" (resolve_system): the module is
 imported from sys.path plus the config file's own folder."""
+
 import json
 import sys
 
@@ -13,7 +14,7 @@ from dynamo.experiments._config import resolve_system
 
 MODULE = "my_damped_pendulum"
 
-PENDULUM = '''
+PENDULUM = """
 import jax.numpy as jnp
 
 import dynamo
@@ -48,7 +49,7 @@ def returns_three():
 
 def raises():
     raise RuntimeError("no robot today")
-'''
+"""
 
 CONFIG = """
 experiment = "rollout"
@@ -123,21 +124,30 @@ def test_registered_names_resolve_as_before(folder):
     assert resolve_system("phantom", str(folder / "any.toml")) is systems.load("phantom")
 
 
-@pytest.mark.parametrize("system, message", [
-    ("no_such_module_xyz:robot", "'system': cannot import module 'no_such_module_xyz' (searched sys.path and "),
-    (f"{MODULE}:missing", f"'system': module '{MODULE}' has no attribute 'missing'"),
-    (f"{MODULE}:not_a_system", f"'system': {MODULE}:not_a_system must be a dynamo.System or a zero-argument "
-                               "callable returning one, got int"),
-    (f"{MODULE}:returns_three", f"'system': {MODULE}:returns_three() must return a dynamo.System, got int"),
-    (f"{MODULE}:raises", f"'system': calling {MODULE}:raises() failed: RuntimeError: no robot today"),
-    ("broken_robot:x", "'system': importing module 'broken_robot' failed: ZeroDivisionError: division by zero"),
-    ("needs_dep:x", "'system': importing module 'needs_dep' failed: ModuleNotFoundError: "
-                    "No module named 'no_such_dependency_xyz'"),
-    (":pendulum", "'system' must be 'module:attribute' (e.g. 'my_robot:pendulum'), got ':pendulum'"),
-    (f"{MODULE}:", "'system' must be 'module:attribute'"),
-    ("my-robot:arm", "'system' must be 'module:attribute'"),
-    ("phantomx", "'system': unknown system 'phantomx'; known systems: "),
-])
+@pytest.mark.parametrize(
+    "system, message",
+    [
+        ("no_such_module_xyz:robot", "'system': cannot import module 'no_such_module_xyz' (searched sys.path and "),
+        (f"{MODULE}:missing", f"'system': module '{MODULE}' has no attribute 'missing'"),
+        (
+            f"{MODULE}:not_a_system",
+            f"'system': {MODULE}:not_a_system must be a dynamo.System or a zero-argument "
+            "callable returning one, got int",
+        ),
+        (f"{MODULE}:returns_three", f"'system': {MODULE}:returns_three() must return a dynamo.System, got int"),
+        (f"{MODULE}:raises", f"'system': calling {MODULE}:raises() failed: RuntimeError: no robot today"),
+        ("broken_robot:x", "'system': importing module 'broken_robot' failed: ZeroDivisionError: division by zero"),
+        (
+            "needs_dep:x",
+            "'system': importing module 'needs_dep' failed: ModuleNotFoundError: "
+            "No module named 'no_such_dependency_xyz'",
+        ),
+        (":pendulum", "'system' must be 'module:attribute' (e.g. 'my_robot:pendulum'), got ':pendulum'"),
+        (f"{MODULE}:", "'system' must be 'module:attribute'"),
+        ("my-robot:arm", "'system' must be 'module:attribute'"),
+        ("phantomx", "'system': unknown system 'phantomx'; known systems: "),
+    ],
+)
 def test_bad_system_one_line_error_and_no_output(folder, capsys, system, message):
     cfg = _config(folder, system)
     out = folder / "out"

@@ -58,16 +58,22 @@ def _arm_lagrangian(q, qd, p):
     x1 = p["c1"] * jnp.stack([jnp.cos(t1), jnp.sin(t1)])
     v1 = p["c1"] * w1 * jnp.stack([-jnp.sin(t1), jnp.cos(t1)])
     x2 = p["l1"] * jnp.stack([jnp.cos(t1), jnp.sin(t1)]) + p["c2"] * jnp.stack([jnp.cos(t12), jnp.sin(t12)])
-    v2 = (p["l1"] * w1 * jnp.stack([-jnp.sin(t1), jnp.cos(t1)])
-          + p["c2"] * w12 * jnp.stack([-jnp.sin(t12), jnp.cos(t12)]))
-    T = 0.5 * p["m1"] * v1 @ v1 + 0.5 * p["I1"] * w1 ** 2 + 0.5 * p["m2"] * v2 @ v2 + 0.5 * p["I2"] * w12 ** 2
+    v2 = p["l1"] * w1 * jnp.stack([-jnp.sin(t1), jnp.cos(t1)]) + p["c2"] * w12 * jnp.stack(
+        [-jnp.sin(t12), jnp.cos(t12)]
+    )
+    T = 0.5 * p["m1"] * v1 @ v1 + 0.5 * p["I1"] * w1**2 + 0.5 * p["m2"] * v2 @ v2 + 0.5 * p["I2"] * w12**2
     return T - p["g"] * (p["m1"] * x1[1] + p["m2"] * x2[1])
 
 
 @pytest.fixture(scope="module")
 def arm():
-    return dynamo.System(_arm_lagrangian, q_names=("theta1", "theta2"), params=ARM, name="planar2",
-                         identification=systems.IdentificationSpec.from_names(("m1", "m2", "I1", "I2")))
+    return dynamo.System(
+        _arm_lagrangian,
+        q_names=("theta1", "theta2"),
+        params=ARM,
+        name="planar2",
+        identification=systems.IdentificationSpec.from_names(("m1", "m2", "I1", "I2")),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +144,17 @@ def _lambdified(cf, exprs):
     return lambda q, qd: [np.asarray(f(*q, *qd, *vals), float) for f in fns]
 
 
-@pytest.mark.parametrize("key,mode", [("phantom", False), ("phantom", "params"), ("phantom", "base"),
-                                      ("rpr", False), ("rpr", "base"), ("arm", "params")])
+@pytest.mark.parametrize(
+    "key,mode",
+    [
+        ("phantom", False),
+        ("phantom", "params"),
+        ("phantom", "base"),
+        ("rpr", False),
+        ("rpr", "base"),
+        ("arm", "params"),
+    ],
+)
 def test_sympy_expressions_equal_the_engine(forms_of, refs, key, mode):
     system, q, qd, M, C, G, b = refs[key]
     cf = forms_of[key, mode]
@@ -170,16 +185,24 @@ def test_christoffel_is_sympys_derivative_of_m_and_g_of_v(forms_of):
     """C and G as SymPy's own differentiation of the generated M and V gives them."""
     cf = forms_of["phantom", "params"]
     M, q, qd, n = cf.mass_matrix, cf.q, cf.qd, cf.n
-    C = sp.Matrix(n, n, lambda i, j: sum(sp.Rational(1, 2) * (sp.diff(M[i, j], q[k]) + sp.diff(M[i, k], q[j])
-                                                              - sp.diff(M[j, k], q[i])) * qd[k] for k in range(n)))
+    C = sp.Matrix(
+        n,
+        n,
+        lambda i, j: sum(
+            sp.Rational(1, 2) * (sp.diff(M[i, j], q[k]) + sp.diff(M[i, k], q[j]) - sp.diff(M[j, k], q[i])) * qd[k]
+            for k in range(n)
+        ),
+    )
     G = sp.Matrix([sp.diff(cf.potential, x) for x in q])
     fn = _lambdified(cf, [C, G, cf.coriolis_matrix, cf.gravity])
     q0, qd0 = _states(systems.load("phantom"), 3, seed=2)
     for a, b in zip(q0, qd0):
         C1, G1, C2, G2 = fn(a, b)
         assert _rel(C2, C1) < 1e-13 and _rel(G2, G1) < 1e-13
-        Mdot = sum(np.asarray(sp.lambdify(list(cf.q) + list(cf.values), sp.diff(M, x))(*a, *cf.values.values()),
-                              float) * bk for x, bk in zip(q, b))
+        Mdot = sum(
+            np.asarray(sp.lambdify(list(cf.q) + list(cf.values), sp.diff(M, x))(*a, *cf.values.values()), float) * bk
+            for x, bk in zip(q, b)
+        )
         N = Mdot - 2 * C2
         assert np.abs(N + N.T).max() < 1e-15 * max(np.abs(Mdot).max(), 1e-300) * 10  # Ṁ − 2C skew
 
@@ -197,8 +220,14 @@ def test_phantom_errata_entries_in_the_paper_symbols(forms_of):
     assert sp.expand(sp.nsimplify(cf.coriolis_matrix[2, 1], rational=True) - c32) == 0
     m11 = sp.expand(sp.nsimplify(cf.mass_matrix[0, 0], rational=True))
     prefactor = m11.coeff(sp.cos(2 * t3))
-    printed = sp.Rational(1, 8) * (4 * S["Iayy"] - 4 * S["Iazz"] + 4 * S["Idfyy"] - 4 * S["Idfzz"]
-                                   - g["l2"] ** 2 * S["ma"] - 4 * g["l3"] ** 2 * S["mc"])
+    printed = sp.Rational(1, 8) * (
+        4 * S["Iayy"]
+        - 4 * S["Iazz"]
+        + 4 * S["Idfyy"]
+        - 4 * S["Idfzz"]
+        - g["l2"] ** 2 * S["ma"]
+        - 4 * g["l3"] ** 2 * S["mc"]
+    )
     assert sp.expand(prefactor - printed) == 0
 
 
@@ -256,8 +285,25 @@ def _compile_c(code: str, tmp_path, name: str):
     src.write_text(code)
     cc = shutil.which("cc") or shutil.which("gcc")
     assert cc, "a C compiler (cc) is needed by these tests"
-    out = subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-shared", "-fPIC",
-                          "-o", str(lib), str(src), "-lm"], capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            cc,
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-pedantic",
+            "-Werror",
+            "-shared",
+            "-fPIC",
+            "-o",
+            str(lib),
+            str(src),
+            "-lm",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     so = ctypes.CDLL(str(lib))
     ptr = ctypes.POINTER(ctypes.c_double)
@@ -323,8 +369,10 @@ def _parsed_entries(cf, shorthand: bool):
     return out
 
 
-@pytest.mark.parametrize("key,mode,shorthand", [("phantom", False, True), ("phantom", "params", False),
-                                                ("rpr", False, True), ("rpr", "base", True)])
+@pytest.mark.parametrize(
+    "key,mode,shorthand",
+    [("phantom", False, True), ("phantom", "params", False), ("rpr", False, True), ("rpr", "base", True)],
+)
 def test_latex_read_back_equals_the_engine(forms_of, refs, key, mode, shorthand):
     system, q, qd, Mr, Cr, Gr, _ = refs[key]
     cf = forms_of[key, mode]
@@ -347,8 +395,13 @@ def test_latex_read_back_equals_the_engine(forms_of, refs, key, mode, shorthand)
 def test_standalone_latex_compiles(forms_of, tmp_path):
     for mode in (False, "base"):
         (tmp_path / "cf.tex").write_text(forms_of["phantom", mode].latex(standalone=True))
-        out = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "cf.tex"], cwd=tmp_path,
-                             capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "cf.tex"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert out.returncode == 0 and (tmp_path / "cf.pdf").stat().st_size > 0, out.stdout[-2000:]
 
 
@@ -391,8 +444,10 @@ def test_cli_outputs_and_atomic_file(tmp_path, capsys, rpr, forms_of):
 def test_a_float32_process_without_sympy_imported_gets_the_same_c_file(forms_of):
     """``import dynamo`` imports no SymPy, and the C file needs none; a process with JAX's
     float32 default gets the float64 closed form (closed_form enables x64 for the call)."""
-    code = ("import sys, jax, dynamo; assert 'sympy' not in sys.modules and not jax.config.jax_enable_x64; "
-            "sys.stdout.write(dynamo.closed_form('phantom').c_code()); assert 'sympy' not in sys.modules")
+    code = (
+        "import sys, jax, dynamo; assert 'sympy' not in sys.modules and not jax.config.jax_enable_x64; "
+        "sys.stdout.write(dynamo.closed_form('phantom').c_code()); assert 'sympy' not in sys.modules"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout == forms_of["phantom", False].c_code()

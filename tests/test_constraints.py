@@ -3,6 +3,7 @@
 Oracle: the same pendulum in its angle θ (θ̈ = −g/l sin θ, string tension
 T = m(g cos θ + l θ̇²)), an independent minimal-coordinate re-derivation.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,11 +34,13 @@ def _batch(theta, thetad):
         qdd, lam = constrained_forward_dynamics(lagrangian, phi, q, qd, jnp.zeros(2), P)
         thdd = -P["g"] / P["l"] * jnp.sin(th)
         # Cartesian acceleration of the angle solution: d/dt of qd.
-        qdd_ref = P["l"] * (thdd * jnp.stack([jnp.cos(th), jnp.sin(th)])
-                            + thd**2 * jnp.stack([-jnp.sin(th), jnp.cos(th)]))
+        qdd_ref = P["l"] * (
+            thdd * jnp.stack([jnp.cos(th), jnp.sin(th)]) + thd**2 * jnp.stack([-jnp.sin(th), jnp.cos(th)])
+        )
         tension = P["m"] * (P["g"] * jnp.cos(th) + P["l"] * thd**2)
         # λ multiplies ∇φ = q; the force on the mass is λ q = −tension · q/l.
         return qdd - qdd_ref, lam[0] * P["l"] + tension
+
     return jax.vmap(one)(theta, thetad)
 
 

@@ -2,6 +2,7 @@
 "continuum_cc" (PCC) against the printed closed forms, 80+-digit mpmath, straight-section
 formulas and invariants; zero curvature; quadrature convergence; rollouts; experiments.
 """
+
 import json
 import os
 import subprocess
@@ -82,8 +83,9 @@ def _mp_pcc_points(qv):
         for u in _GL_U:
             s = (mp.mpf(float(u)) + 1) / 2 * d[i]
             ax, az = mp.sin(s * k[i]) / k[i], (1 - mp.cos(s * k[i])) / k[i]
-            pts.append((base[0] + mp.cos(angle) * ax - mp.sin(angle) * az,
-                        base[1] + mp.sin(angle) * ax + mp.cos(angle) * az))
+            pts.append(
+                (base[0] + mp.cos(angle) * ax - mp.sin(angle) * az, base[1] + mp.sin(angle) * ax + mp.cos(angle) * az)
+            )
         ex, ez = mp.sin(d[i] * k[i]) / k[i], (1 - mp.cos(d[i] * k[i])) / k[i]
         base = [base[0] + mp.cos(angle) * ex - mp.sin(angle) * ez, base[1] + mp.sin(angle) * ex + mp.cos(angle) * ez]
         angle += k[i] * d[i]
@@ -339,7 +341,7 @@ def test_backbones():
     # arc length of each drawn section = d_i (PCC: tangent continuous; paper: eq 6 curve)
     for pts in (paper_pts, pcc_pts):
         for i in range(3):
-            seg = pts[16 * i:16 * (i + 1)]
+            seg = pts[16 * i : 16 * (i + 1)]
             length = np.sum(np.linalg.norm(np.diff(seg, axis=0), axis=1))
             assert abs(length - float(q[i])) < 2e-3 * float(q[i])
     # eq 6 as printed: the published oracle's backbone_point
@@ -409,8 +411,15 @@ snapshots = 3
 def test_comparison_experiment_writes_results(tmp_path):
     out = run_config(_write(tmp_path, CONFIG), str(tmp_path / "run"), progress=False)
     files = set(os.listdir(out))
-    assert {"metrics.json", "comparison.md", "q.png", "tau.png", "shapes_continuum.png",
-            "shapes_continuum_cc.png", "config.json"} <= files
+    assert {
+        "metrics.json",
+        "comparison.md",
+        "q.png",
+        "tau.png",
+        "shapes_continuum.png",
+        "shapes_continuum_cc.png",
+        "config.json",
+    } <= files
     metrics = json.load(open(os.path.join(out, "metrics.json")))
     for name in MODELS:
         rows = metrics["systems"][name]
@@ -420,17 +429,23 @@ def test_comparison_experiment_writes_results(tmp_path):
         assert all(r["energy_balance_residual"] < 1e-4 for r in rows)
         assert rows[0]["q_change_final"][2] > 0  # the third section extends under τ3 > 0
     # the paper model, lighter per unit force on d3 (S1), extends more than the PCC model
-    assert metrics["systems"]["continuum"][0]["q_change_final"][2] > metrics["systems"]["continuum_cc"][0]["q_change_final"][2]
+    assert (
+        metrics["systems"]["continuum"][0]["q_change_final"][2]
+        > metrics["systems"]["continuum_cc"][0]["q_change_final"][2]
+    )
 
 
-@pytest.mark.parametrize("bad, msg", [
-    ('systems = ["phantom"]', "systems"),
-    ('systems = ["continuum"]\n[initial]\nq = [0.3, -0.1, 0.3, 0, 0, 0]', "section lengths"),
-    ('systems = ["continuum"]\n[params]\nmass = 1.0', "params.mass"),
-    ('systems = ["continuum"]\n[input]\nstep = [1.0]', "input.step"),
-])
+@pytest.mark.parametrize(
+    "bad, msg",
+    [
+        ('systems = ["phantom"]', "systems"),
+        ('systems = ["continuum"]\n[initial]\nq = [0.3, -0.1, 0.3, 0, 0, 0]', "section lengths"),
+        ('systems = ["continuum"]\n[params]\nmass = 1.0', "params.mass"),
+        ('systems = ["continuum"]\n[input]\nstep = [1.0]', "input.step"),
+    ],
+)
 def test_experiment_config_errors(tmp_path, bad, msg):
-    text = 'experiment = "continuum"\n' + bad + '\n[rollout]\nduration = 1.0\ndt = 1e-3\n'
+    text = 'experiment = "continuum"\n' + bad + "\n[rollout]\nduration = 1.0\ndt = 1e-3\n"
     with pytest.raises(ConfigError, match=msg):
         run_config(_write(tmp_path, text), str(tmp_path / "never"), progress=False)
     assert not os.path.exists(tmp_path / "never")
@@ -443,4 +458,5 @@ def test_shipped_configs_validate(cfg):
     root = os.path.join(os.path.dirname(__file__), "..", "configs")
     _, prepared = prepare_config(os.path.join(root, cfg))
     assert prepared["steps"] * prepared["config"]["rollout"]["dt"] == pytest.approx(
-        prepared["config"]["rollout"]["duration"])
+        prepared["config"]["rollout"]["duration"]
+    )

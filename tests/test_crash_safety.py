@@ -12,6 +12,7 @@ compiles (the results do not depend on it: the same executable either way). Each
 is sent once the run has created its staging folder and written the resolved config
 into it, i.e. while the experiment itself is running.
 """
+
 import json
 import os
 import signal
@@ -43,18 +44,29 @@ qd_max = 1.0
 
 
 def _start(tmp, out):
-    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax-cache"), "JAX_PLATFORMS": "cpu"}
+    env = {
+        **os.environ,
+        "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        "JAX_COMPILATION_CACHE_DIR": str(tmp / "jax-cache"),
+        "JAX_PLATFORMS": "cpu",
+    }
     # the CLI with SIGINT raising KeyboardInterrupt, as in a terminal: a child inherits an
     # ignored SIGINT, and Python then installs no handler. In the full suite the pytest worker
     # had SIGINT ignored by the time this file ran, and the SIGINT'd run completed (exit 0,
     # results published); running this file from a parent that ignores SIGINT reproduces
     # it. (Set in the child's own code rather than a preexec_fn, which forks a threaded process.)
-    launcher = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-                "sys.argv = ['dynamo'] + sys.argv[1:]; runpy.run_module('dynamo.cli', run_name='__main__')")
-    return subprocess.Popen([sys.executable, "-c", launcher, "run", str(tmp / "slow.toml"), "--out", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=str(tmp))
+    launcher = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "sys.argv = ['dynamo'] + sys.argv[1:]; runpy.run_module('dynamo.cli', run_name='__main__')"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", launcher, "run", str(tmp / "slow.toml"), "--out", str(out), "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=str(tmp),
+    )
 
 
 def _staging(out):
@@ -94,8 +106,14 @@ def runs(tmp_path_factory):
     after_kill = {p.name: sorted(os.listdir(p)) for p in tmp.iterdir() if p.name.endswith("killed.incomplete")}
     rerun = _start(tmp, tmp / "killed")  # the same command again
     rerun_out, rerun_err = rerun.communicate(timeout=600)
-    return dict(tmp=tmp, ref=(ref.returncode, ref_out, ref_err), interrupted=(interrupted.returncode, int_out, int_err),
-                killed=killed.returncode, after_kill=after_kill, rerun=(rerun.returncode, rerun_out, rerun_err))
+    return dict(
+        tmp=tmp,
+        ref=(ref.returncode, ref_out, ref_err),
+        interrupted=(interrupted.returncode, int_out, int_err),
+        killed=killed.returncode,
+        after_kill=after_kill,
+        rerun=(rerun.returncode, rerun_out, rerun_err),
+    )
 
 
 def test_sigint_publishes_nothing(runs):
@@ -107,7 +125,7 @@ def test_sigint_publishes_nothing(runs):
 
 def test_sigkill_leaves_only_a_hidden_folder_marked_incomplete(runs):
     assert runs["killed"] == -signal.SIGKILL
-    (name, files), = runs["after_kill"].items()
+    ((name, files),) = runs["after_kill"].items()
     assert name == ".killed.incomplete" and "INCOMPLETE" in files and "config.toml" in files, files
 
 

@@ -22,6 +22,7 @@ the mathematics is finite, a clear error or flag where it is not.
 The dynamics checks run through the programs compiled once per process in
 tests/_dynamics_kit.py (shared with tests/test_properties.py).
 """
+
 import math
 
 import jax
@@ -65,12 +66,14 @@ def carm_singular_poses():
     """Joint vectors (inside the joint limits) on rows of SINGULAR_POSES: wrist rows (C4 = 0 or
     C34 = 0 with S5 = 0) and arm rows (C2 = 0 with S3 = 0, S3 = 0 with C5 = 0)."""
     deg = math.pi / 180
-    return jnp.array([
-        [0.5, 0.7, 0.4, -90 * deg, 0.0, 0.3],           # C4 = 0, S5 = 0 (wrist)
-        [1.2, -1.0, 30 * deg, -120 * deg, math.pi, -2.0],  # C34 = 0, S5 = 0 (wrist)
-        [0.9, math.pi / 2, 0.0, -0.5, 1.1, 0.4],          # C2 = 0, S3 = 0
-        [0.2, 0.3, 0.0, -1.5, math.pi / 2, 2.5],          # S3 = 0, C5 = 0
-    ])
+    return jnp.array(
+        [
+            [0.5, 0.7, 0.4, -90 * deg, 0.0, 0.3],  # C4 = 0, S5 = 0 (wrist)
+            [1.2, -1.0, 30 * deg, -120 * deg, math.pi, -2.0],  # C34 = 0, S5 = 0 (wrist)
+            [0.9, math.pi / 2, 0.0, -0.5, 1.1, 0.4],  # C2 = 0, S3 = 0
+            [0.2, 0.3, 0.0, -1.5, math.pi / 2, 2.5],  # S3 = 0, C5 = 0
+        ]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -79,8 +82,15 @@ def carm_poses():
     q = carm_singular_poses()
     assert bool(jnp.all(ck.within_limits(q)))
     near = q + 1e-6 * jnp.array([0.0, 1.0, -1.0, 1.0, 1.0, 0.0])
-    f = jax.jit(jax.vmap(lambda x: (ck.singularity_margin(x, P), ck.is_singular(x, P),
-                                    jnp.linalg.svd(ck.jacobian(x, P), compute_uv=False))))
+    f = jax.jit(
+        jax.vmap(
+            lambda x: (
+                ck.singularity_margin(x, P),
+                ck.is_singular(x, P),
+                jnp.linalg.svd(ck.jacobian(x, P), compute_uv=False),
+            )
+        )
+    )
     return q, near, f(q), f(near)
 
 
@@ -89,7 +99,7 @@ def test_carm_singular_poses_are_flagged(carm_poses):
     assert np.all(np.asarray(margin) < 1e-14) and np.all(np.asarray(singular))
     sv, sv_near = np.asarray(sv), np.asarray(sv_near)
     assert np.all(np.isfinite(sv)) and np.all(sv[:, -1] / sv[:, 0] < 1e-14)  # J loses one rank
-    assert np.all(sv[:, -2] / sv[:, 0] > 1e-3)                              # ... only one
+    assert np.all(sv[:, -2] / sv[:, 0] > 1e-3)  # ... only one
     # 1e-6 rad away: not flagged, J finite and invertible, the margin grows linearly
     assert not np.any(np.asarray(singular_near)) and np.all(np.isfinite(sv_near))
     assert np.all((np.asarray(margin_near) > 1e-9) & (np.asarray(margin_near) < 1e-4))
@@ -177,12 +187,14 @@ PH = phantom_model.SYSTEM.check_params()
 def phantom_boundary_poses():
     """Corners of the sampled joint box (θ1 = ±1, θ2 ∈ {−0.3, 1.2}, θ3 − θ2 = ±1.2) and the
     linkage's folded / stretched limits α = θ3 − θ2 + π/2 ∈ {0, π} (beyond the box)."""
-    return jnp.array([
-        [1.0, -0.3, -1.5],
-        [-1.0, 1.2, 2.4],
-        [0.4, 0.5, 0.5 - math.pi / 2],  # α = 0: folded
-        [-0.4, 0.5, 0.5 + math.pi / 2],  # α = π: stretched
-    ])
+    return jnp.array(
+        [
+            [1.0, -0.3, -1.5],
+            [-1.0, 1.2, 2.4],
+            [0.4, 0.5, 0.5 - math.pi / 2],  # α = 0: folded
+            [-0.4, 0.5, 0.5 + math.pi / 2],  # α = π: stretched
+        ]
+    )
 
 
 def test_phantom_dynamics_at_the_workspace_boundary():
@@ -244,6 +256,9 @@ def test_overflowing_velocity_raises_in_a_rollout():
     zeros = jnp.zeros((BATCH, 3))
     out = job("invariants", "phantom")(jnp.concatenate([q, q]), jnp.concatenate([qd, qd]), zeros, zeros)
     assert not np.isfinite(np.asarray(out["bias = C qd + G"])[1])  # inf - inf: not a silent number
-    with pytest.raises(NonFiniteStateError, match=r"phantom rollout produced its first non-finite state at step 1 "
-                                                   r"in batch element 1"):
+    with pytest.raises(
+        NonFiniteStateError,
+        match=r"phantom rollout produced its first non-finite state at step 1 "
+        r"in batch element 1",
+    ):
         dynamo.simulate(s, q, qd, dt=1e-3, steps=2)

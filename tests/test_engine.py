@@ -1,4 +1,5 @@
 """The engine on systems whose dynamics are known in closed form (independent oracles)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,9 +14,14 @@ def two_link_lagrangian(q, qd, p):
     l1, l2, m1, m2, g = p["l1"], p["l2"], p["m1"], p["m2"], p["g"]
     x1, y1 = l1 * jnp.cos(q[0]), l1 * jnp.sin(q[0])
     x2, y2 = x1 + l2 * jnp.cos(q[0] + q[1]), y1 + l2 * jnp.sin(q[0] + q[1])
-    pos = lambda q_: jnp.stack([l1 * jnp.cos(q_[0]), l1 * jnp.sin(q_[0]),  # noqa: E731
-                                l1 * jnp.cos(q_[0]) + l2 * jnp.cos(q_[0] + q_[1]),
-                                l1 * jnp.sin(q_[0]) + l2 * jnp.sin(q_[0] + q_[1])])
+    pos = lambda q_: jnp.stack(
+        [
+            l1 * jnp.cos(q_[0]),
+            l1 * jnp.sin(q_[0]),  # noqa: E731
+            l1 * jnp.cos(q_[0]) + l2 * jnp.cos(q_[0] + q_[1]),
+            l1 * jnp.sin(q_[0]) + l2 * jnp.sin(q_[0] + q_[1]),
+        ]
+    )
     v = jax.jvp(pos, (q,), (qd,))[1]
     T = 0.5 * m1 * (v[0] ** 2 + v[1] ** 2) + 0.5 * m2 * (v[2] ** 2 + v[3] ** 2)
     V = g * (m1 * y1 + m2 * y2)
@@ -30,21 +36,28 @@ def two_link_closed_form(q, qd, p):
     """Textbook M, C (Christoffel), G of the point-mass two-link arm (Spong et al.)."""
     l1, l2, m1, m2, g = p["l1"], p["l2"], p["m1"], p["m2"], p["g"]
     c2, s2 = jnp.cos(q[1]), jnp.sin(q[1])
-    M = jnp.array([[m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2), m2 * (l1 * l2 * c2 + l2**2)],
-                   [m2 * (l1 * l2 * c2 + l2**2), m2 * l2**2]])
+    M = jnp.array(
+        [
+            [m1 * l1**2 + m2 * (l1**2 + 2 * l1 * l2 * c2 + l2**2), m2 * (l1 * l2 * c2 + l2**2)],
+            [m2 * (l1 * l2 * c2 + l2**2), m2 * l2**2],
+        ]
+    )
     h = -m2 * l1 * l2 * s2
     C = jnp.array([[h * qd[1], h * (qd[0] + qd[1])], [-h * qd[0], 0.0]])
-    G = jnp.array([(m1 + m2) * g * l1 * jnp.cos(q[0]) + m2 * g * l2 * jnp.cos(q[0] + q[1]),
-                   m2 * g * l2 * jnp.cos(q[0] + q[1])])
+    G = jnp.array(
+        [(m1 + m2) * g * l1 * jnp.cos(q[0]) + m2 * g * l2 * jnp.cos(q[0] + q[1]), m2 * g * l2 * jnp.cos(q[0] + q[1])]
+    )
     return M, C, G
 
 
 @pytest.fixture(scope="module")
 def states():
     k1, k2, k3 = jax.random.split(jax.random.PRNGKey(1), 3)
-    return (jax.random.uniform(k1, (200, 2), minval=-3, maxval=3),
-            jax.random.uniform(k2, (200, 2), minval=-2, maxval=2),
-            jax.random.uniform(k3, (200, 2), minval=-4, maxval=4))
+    return (
+        jax.random.uniform(k1, (200, 2), minval=-3, maxval=3),
+        jax.random.uniform(k2, (200, 2), minval=-2, maxval=2),
+        jax.random.uniform(k3, (200, 2), minval=-4, maxval=4),
+    )
 
 
 @jax.jit
@@ -60,8 +73,15 @@ def _two_link_all(q, qd, qdd):
             "bias": (dynamo.bias(L, q, qd, P2), C @ qd + G),
             "tau": (dynamo.inverse_dynamics(L, q, qd, qdd, P2), M @ qdd + C @ qd + G),
             "qdd": (dynamo.forward_dynamics(L, q, qd, M @ qdd + C @ qd + G, P2), qdd),
-            "E": (dynamo.energy(L, q, qd, P2), 0.5 * qd @ M @ qd
-                  + P2["g"] * (P2["m1"] * P2["l1"] * jnp.sin(q[0]) + P2["m2"] * (P2["l1"] * jnp.sin(q[0]) + P2["l2"] * jnp.sin(q[0] + q[1])))),
+            "E": (
+                dynamo.energy(L, q, qd, P2),
+                0.5 * qd @ M @ qd
+                + P2["g"]
+                * (
+                    P2["m1"] * P2["l1"] * jnp.sin(q[0])
+                    + P2["m2"] * (P2["l1"] * jnp.sin(q[0]) + P2["l2"] * jnp.sin(q[0] + q[1]))
+                ),
+            ),
         }
 
     return jax.vmap(one)(q, qd, qdd)

@@ -7,6 +7,7 @@ Lagrangian; PHANToM and C-Arm), the unrolled Cholesky, and unrolled RK4 stages. 
 reference is form="engine" (jax Hessian-style M, JVP bias, LAPACK Cholesky, scanned RK4 —
 the same numbers as dynamo.simulate, which is checked too). Relative errors ≤ 1e-12.
 """
+
 import os
 
 import jax
@@ -99,10 +100,15 @@ def test_inverse_dynamics_every_form():
     engine's M q̈ + b − passive force) for the PHANToM and a damped double pendulum, every
     Lagrangian form and both layouts; and it inverts forward_dynamics."""
     damped = dynamo.System(
-        "damped_double_pendulum", ("a", "b"),
-        lambda q, qd, p: (0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
-                          + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))),
-        {"m": 1.2, "c": 0.3}, force=lambda q, qd, p: -p["c"] * qd)
+        "damped_double_pendulum",
+        ("a", "b"),
+        lambda q, qd, p: (
+            0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
+            + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))
+        ),
+        {"m": 1.2, "c": 0.3},
+        force=lambda q, qd, p: -p["c"] * qd,
+    )
     rng = np.random.default_rng(7)
     for s in (systems.load("phantom"), damped):
         n = s.n_dof
@@ -127,10 +133,15 @@ def test_batch_last_with_a_passive_force_written_for_one_state():
     batch_last layout, so q̈, τ and a rollout equal the batch_first ones."""
     D = jnp.asarray([[0.3, 0.1], [-0.2, 0.4]])
     coupled = dynamo.System(
-        "coupled_damping_pendulum", ("a", "b"),
-        lambda q, qd, p: (0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
-                          + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))),
-        {"m": 1.2}, force=lambda q, qd, p: -(qd @ D.T))
+        "coupled_damping_pendulum",
+        ("a", "b"),
+        lambda q, qd, p: (
+            0.5 * p["m"] * (qd[0] ** 2 + 0.5 * (qd[0] + qd[1]) ** 2 + jnp.cos(q[1]) * qd[0] * (qd[0] + qd[1]))
+            + p["m"] * 9.81 * (jnp.cos(q[0]) + 0.5 * jnp.cos(q[0] + q[1]))
+        ),
+        {"m": 1.2},
+        force=lambda q, qd, p: -(qd @ D.T),
+    )
     rng = np.random.default_rng(12)
     q, qd, u = (jnp.asarray(rng.uniform(-1, 1, (2, 2))) for _ in range(3))  # B = n = 2
     ref = jax.vmap(coupled.forward_dynamics)(q, qd, u)
@@ -192,9 +203,10 @@ def test_rollout_engine_is_simulate(arm6, rollouts):
     assert _rel(jnp.swapaxes(ref[2], 0, 1), tr.q[:, 1:]) <= REL
 
 
-@pytest.mark.parametrize("form, layout, unroll", [("jacobian", "batch_first", False),
-                                                  ("jacobian", "batch_last", True),
-                                                  ("aba", "batch_last", False)])
+@pytest.mark.parametrize(
+    "form, layout, unroll",
+    [("jacobian", "batch_first", False), ("jacobian", "batch_last", True), ("aba", "batch_last", False)],
+)
 def test_fast_rollouts(arm6, rollouts, form, layout, unroll):
     q0, qd0, ref = rollouts
     if layout == "batch_last":

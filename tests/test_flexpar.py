@@ -4,6 +4,7 @@ Heavy work is shared: the verification rows (1000 random states, one jitted call
 compiled closed-loop rollout (a batch of 3 conditions × 400 steps of the published
 step), reused with a different singularity threshold for the singularity-reporting test.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,15 +31,22 @@ def test_every_row_passes(rows):
 
 def test_tolerances_are_the_brief_s(rows):
     """Guard against loosening: tree M and constraint Jacobians at 1e-10 relative."""
-    for name in ("tree M (links) vs eqs 5.108-5.116", "tree M (rotors) vs eqs 5.45-5.47",
-                 "constraint Jacobian vs eqs 5.92-5.101", "dU/dq vs eqs 5.65-5.72 (rows except 5.68)"):
+    for name in (
+        "tree M (links) vs eqs 5.108-5.116",
+        "tree M (rotors) vs eqs 5.45-5.47",
+        "constraint Jacobian vs eqs 5.92-5.101",
+        "dU/dq vs eqs 5.65-5.72 (rows except 5.68)",
+    ):
         assert rows[name].tolerance == 1e-10 and rows[name].errors.size == 1000
 
 
 def test_errata_rows_present(rows):
-    for name in ("FP-1 printed Q vs true bias - springs (links)", "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff",
-                 "FP-1/2 energy balance of the printed equations",
-                 "FP-2 initial torques, correct model vs eqs 5.169-5.171, N m"):
+    for name in (
+        "FP-1 printed Q vs true bias - springs (links)",
+        "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff",
+        "FP-1/2 energy balance of the printed equations",
+        "FP-2 initial torques, correct model vs eqs 5.169-5.171, N m",
+    ):
         assert rows[name].kind == "erratum" and rows[name].passed
 
 
@@ -142,8 +150,12 @@ def test_etdrk4_handles_the_stiff_torque_lag():
 
 #: the batch of ct_rollouts: CT-1 ω_o = 30 and 50; CT-3 ω_o = 30; CT-3 without model error
 #: (ω_o = 30, empty integrator; ω_o = 50, preloaded integrator)
-CT_BATCH = dict(omega_o=[30.0, 50.0, 30.0, 30.0, 50.0], integral=[False, False, True, True, True],
-                model_error=[0.0, 0.0, 0.1, 0.0, 0.0], preload_integral=[False, False, False, False, True])
+CT_BATCH = dict(
+    omega_o=[30.0, 50.0, 30.0, 30.0, 50.0],
+    integral=[False, False, True, True, True],
+    model_error=[0.0, 0.0, 0.1, 0.0, 0.0],
+    preload_integral=[False, False, False, False, True],
+)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
 """Identification: regressors, base parameters, estimators, physical consistency."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,8 +28,12 @@ def test_torque_is_regressor_times_params(phantom, data):
     spec = phantom.identification
     p = phantom.check_params()
     pi = spec.from_params(p) * jax.random.uniform(jax.random.PRNGKey(0), (17,), minval=0.5, maxval=2.0)
-    tau = jax.jit(jax.vmap(lambda a, b, c: dynamo.inverse_dynamics(phantom.lagrangian, a, b, c, spec.to_params(pi, p))))(q, qd, qdd)
-    np.testing.assert_allclose(Y @ np.asarray(pi), np.asarray(tau).reshape(-1), rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(tau))))
+    tau = jax.jit(
+        jax.vmap(lambda a, b, c: dynamo.inverse_dynamics(phantom.lagrangian, a, b, c, spec.to_params(pi, p)))
+    )(q, qd, qdd)
+    np.testing.assert_allclose(
+        Y @ np.asarray(pi), np.asarray(tau).reshape(-1), rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(tau)))
+    )
     tau0 = jax.jit(jax.vmap(lambda a, b, c: identify.torque_offset(phantom, a, b, c)))(q[:10], qd[:10], qdd[:10])
     assert float(jnp.max(jnp.abs(tau0))) == 0.0
 
@@ -58,11 +63,17 @@ def test_base_parameters_span_the_printed_coefficients(data, phantom):
         return jnp.stack([published.TAU_NUMERIC_COEFFICIENTS[k][1](pp) for k in keys])
 
     A = np.asarray(jax.jacfwd(coeffs)(spec.from_params(p)))  # (8, 17): printed functionals
-    B = np.zeros((8, 17))                                       # dynamo's base projection
+    B = np.zeros((8, 17))  # dynamo's base projection
     B[np.arange(8), base.independent] = 1.0
     B[:, base.dependent] = base.K
     assert np.linalg.matrix_rank(A, tol=1e-10) == 8
-    assert np.linalg.matrix_rank(np.vstack([A / np.linalg.norm(A, axis=1, keepdims=True), B / np.linalg.norm(B, axis=1, keepdims=True)]), tol=1e-8) == 8
+    assert (
+        np.linalg.matrix_rank(
+            np.vstack([A / np.linalg.norm(A, axis=1, keepdims=True), B / np.linalg.norm(B, axis=1, keepdims=True)]),
+            tol=1e-8,
+        )
+        == 8
+    )
 
 
 def test_savgol_is_exact_on_polynomials():
@@ -134,8 +145,18 @@ def test_physically_consistent_fit_recovers_base_parameters(phantom, data):
     base = identify.base_parameters(Y, spec.names)
     prior = spec.from_params(p) * 1.3
     theta0 = spec.physical_inverse(spec.to_params(prior, p))
-    fit = jax.jit(lambda th: identify.physically_consistent_fit(jnp.asarray(Y), jnp.asarray(tau), lambda t: spec.physical(t, p), th,
-                                                                 prior=prior, prior_weight=1e-8, steps=4000, learning_rate=0.02))
+    fit = jax.jit(
+        lambda th: identify.physically_consistent_fit(
+            jnp.asarray(Y),
+            jnp.asarray(tau),
+            lambda t: spec.physical(t, p),
+            th,
+            prior=prior,
+            prior_weight=1e-8,
+            steps=4000,
+            learning_rate=0.02,
+        )
+    )
     _, pi, hist = fit(theta0)
     beta, beta_true = base.project(np.asarray(pi)), base.project(pi_true)
     assert float(hist[-1]) < 1e-3 * float(hist[0])
@@ -208,8 +229,18 @@ def test_simulation_error_fit_from_positions_only():
     drive = lambda t, x, a: a * jnp.sin(3.0 * t + jnp.arange(1.0))  # noqa: E731
     dt, T, W = 0.01, 80, 4
     q0 = jnp.array([[0.2], [-0.5], [1.0], [0.0]])
-    fine = dynamo.simulate(pend, q0, jnp.zeros_like(q0), dt=dt / 4, steps=4 * (T - 1), save_every=4,
-                           params=true, policy=drive, policy_params=2.0, method="rk38")
+    fine = dynamo.simulate(
+        pend,
+        q0,
+        jnp.zeros_like(q0),
+        dt=dt / 4,
+        steps=4 * (T - 1),
+        save_every=4,
+        params=true,
+        policy=drive,
+        policy_params=2.0,
+        method="rk38",
+    )
     q_meas = fine.q + 1e-4 * jax.random.normal(jax.random.PRNGKey(0), fine.q.shape)
 
     def to_params(theta):
@@ -217,8 +248,11 @@ def test_simulation_error_fit_from_positions_only():
         return {"m": pi[0], "l": 0.5, "c": pi[1]}, pi
 
     theta0 = jnp.log(jnp.array([1.0, 0.2]))
-    fit = jax.jit(lambda th, v: identify.simulation_error_fit(pend, q_meas, fine.u, v, dt, to_params, th,
-                                                              steps=300, learning_rate=0.05))
+    fit = jax.jit(
+        lambda th, v: identify.simulation_error_fit(
+            pend, q_meas, fine.u, v, dt, to_params, th, steps=300, learning_rate=0.05
+        )
+    )
     theta, v0, hist = fit(theta0, jnp.zeros((W, 1)))
     np.testing.assert_allclose(jnp.exp(theta), [1.3, 0.35], rtol=2e-2)
     assert float(hist[-1]) < 1e-3 * float(hist[0])
@@ -235,14 +269,25 @@ def test_regressor_paths_match_the_closed_form():
     l, g = 0.7, 9.81
     spec = IdentificationSpec.from_names(("m", "c"))
     L = lambda q, qd, p: 0.5 * p["m"] * p["l"] ** 2 * qd[0] ** 2 + p["m"] * g * p["l"] * jnp.cos(q[0])  # noqa: E731
-    pend = System("pendulum_regressor", ("phi",), L, {"m": 1.3, "l": l, "c": 0.2},
-                  force=lambda q, qd, p: -p["c"] * qd, identification=spec)
+    pend = System(
+        "pendulum_regressor",
+        ("phi",),
+        L,
+        {"m": 1.3, "l": l, "c": 0.2},
+        force=lambda q, qd, p: -p["c"] * qd,
+        identification=spec,
+    )
     # the same pendulum with a quartic spring k q⁴ (k not in π): the trigonometric form
     # refuses V of degree 4, so its regressor takes the engine path; the spring adds only
     # τ₀ = 4 k q³, so Y is the same
-    quartic = System("pendulum_quartic", ("phi",), lambda q, qd, p: L(q, qd, p) - p["k"] * q[0] ** 4,
-                     {"m": 1.3, "l": l, "c": 0.2, "k": 0.05}, force=lambda q, qd, p: -p["c"] * qd,
-                     identification=spec)
+    quartic = System(
+        "pendulum_quartic",
+        ("phi",),
+        lambda q, qd, p: L(q, qd, p) - p["k"] * q[0] ** 4,
+        {"m": 1.3, "l": l, "c": 0.2, "k": 0.05},
+        force=lambda q, qd, p: -p["c"] * qd,
+        identification=spec,
+    )
     rng = np.random.default_rng(3)
     q, qd, qdd = (jnp.asarray(rng.uniform(-1.5, 1.5, (20, 1))) for _ in range(3))
     expected = np.stack([l**2 * qdd[:, 0] + g * l * np.sin(q[:, 0]), qd[:, 0]], axis=1)

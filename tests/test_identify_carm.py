@@ -1,5 +1,6 @@
 """C-Arm identification: τ = Y π, the base-parameter count, the physical parametrization,
 and the identify experiment on data simulated by MuJoCo (an independent engine)."""
+
 import json
 
 import jax
@@ -36,8 +37,12 @@ def data(system):
 def tau_of(system):
     """τ of the Lagrangian at params built from π by the spec (one compiled, vmapped call)."""
     spec, p = system.identification, system.check_params()
-    return jax.jit(jax.vmap(lambda pi, a, b, c: engine.inverse_dynamics(
-        system.lagrangian, a, b, c, spec.to_params(pi, p)), in_axes=(None, 0, 0, 0)))
+    return jax.jit(
+        jax.vmap(
+            lambda pi, a, b, c: engine.inverse_dynamics(system.lagrangian, a, b, c, spec.to_params(pi, p)),
+            in_axes=(None, 0, 0, 0),
+        )
+    )
 
 
 def _random_pi(system, key):
@@ -115,16 +120,19 @@ def test_rank_is_32_and_the_null_space_is_the_regrouping(system, data):
         for z in (0.0, 1.0, 2.0):
             point = np.array([0.0, 0.0, z])
             v = np.zeros(60)
-            v[10 * (j - 1):10 * j] += _point_mass(point)
-            v[10 * (j - 2):10 * (j - 1)] -= _point_mass(rel[:3, :3] @ point + rel[:3, 3])
+            v[10 * (j - 1) : 10 * j] += _point_mass(point)
+            v[10 * (j - 2) : 10 * (j - 1)] -= _point_mass(rel[:3, :3] @ point + rel[:3, 3])
             null.append(v)
     N = np.stack(null, axis=1)
     assert N.shape == (60, 28) and np.linalg.matrix_rank(N, tol=1e-9) == 28
     scale = np.linalg.norm(Y, axis=0).max()
     assert np.abs(Y @ N).max() <= 1e-12 * scale * np.abs(N).max()
     # the structurally absent columns are zero up to rounding (cos(π/2) in the DH twists)
-    zero_cols = [col[n] for n in names if n.startswith(("m1*", "I1"))
-                 or n in ("m2*COM2z", "I2xx", "I2yy", "I2xy", "I2xz", "I2yz")]
+    zero_cols = [
+        col[n]
+        for n in names
+        if n.startswith(("m1*", "I1")) or n in ("m2*COM2z", "I2xx", "I2yy", "I2xy", "I2xz", "I2yz")
+    ]
     assert len(zero_cols) == 15
     assert np.linalg.norm(Y[:, zero_cols], axis=0).max() <= 1e-25 * scale
     # rank: exactly 32 on the columns that can enter τ
@@ -170,7 +178,9 @@ def test_physical_parametrization(system, data):
         for i in range(1, 7):
             m, c, I = (np.asarray(x) for x in carm.link_mass_properties(params, i, jnp.float64))
             central = carm.central_inertia_eigenvalues(m, c, I)
-            assert m > 0 and bool(inertia.satisfies_triangle_inequalities(jnp.asarray(central), tol=1e-12 * central.max()))
+            assert m > 0 and bool(
+                inertia.satisfies_triangle_inequalities(jnp.asarray(central), tol=1e-12 * central.max())
+            )
     # round trip θ -> π -> params -> θ
     back = np.asarray(spec.physical_inverse(spec.to_params(jnp.asarray(pis[0]), p)))
     np.testing.assert_allclose(back, np.asarray(thetas[0]), atol=1e-9)
@@ -233,12 +243,18 @@ def test_identify_experiment_on_mujoco_data(tmp_path):
 def test_mujoco_engine_needs_an_mjcf_export(tmp_path):
     from dynamo.experiments import identify as experiment
 
-    raw = {"experiment": "identify", "system": "phantom",
-           "excitation": {"q_low": [0.0] * 3, "q_high": [1.0] * 3},
-           "tracking": {"kp": [1.0] * 3, "kd": [0.1] * 3, "engine": "mujoco"},
-           "noise": {"torque_levels": [0.0]}}
-    with pytest.raises(errors.ConfigError, match="'tracking.engine' = 'mujoco' needs an MJCF export with one joint "
-                                                 "per coordinate and no constraints; 'phantom' exports 5 joints"):
+    raw = {
+        "experiment": "identify",
+        "system": "phantom",
+        "excitation": {"q_low": [0.0] * 3, "q_high": [1.0] * 3},
+        "tracking": {"kp": [1.0] * 3, "kd": [0.1] * 3, "engine": "mujoco"},
+        "noise": {"torque_levels": [0.0]},
+    }
+    with pytest.raises(
+        errors.ConfigError,
+        match="'tracking.engine' = 'mujoco' needs an MJCF export with one joint "
+        "per coordinate and no constraints; 'phantom' exports 5 joints",
+    ):
         experiment.prepare(raw, "x.toml")
     raw["tracking"]["engine"] = "bullet"
     with pytest.raises(errors.ConfigError, match="must be one of"):

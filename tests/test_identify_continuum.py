@@ -1,5 +1,6 @@
 """Continuum robot identification ("continuum" and "continuum_cc"): τ = Y π with π = (m,),
 rank 1, what the data cannot reveal, and the identify experiment on a short rollout."""
+
 import json
 
 import jax
@@ -36,8 +37,15 @@ def test_torque_is_mass_times_regressor_and_rank_is_one(name, states):
     q, qd, qdd = states
     p = system.check_params()
     masses = jnp.array([[0.37], [2.9], [0.0]])
-    tau = np.asarray(jax.jit(lambda q, qd, qdd: jax.vmap(lambda m: jax.vmap(lambda a, b, c: engine.inverse_dynamics(
-        system.lagrangian, a, b, c, spec.to_params(m, p)))(q, qd, qdd))(masses))(q, qd, qdd))
+    tau = np.asarray(
+        jax.jit(
+            lambda q, qd, qdd: jax.vmap(
+                lambda m: jax.vmap(
+                    lambda a, b, c: engine.inverse_dynamics(system.lagrangian, a, b, c, spec.to_params(m, p))
+                )(q, qd, qdd)
+            )(masses)
+        )(q, qd, qdd)
+    )
     Y = np.asarray(experiment._regressor(system, q, qd, qdd, p))  # = identify.stacked_regressor, compiled
     Y_rest = np.asarray(experiment._regressor(system, q, jnp.zeros_like(qd), jnp.zeros_like(qdd), p))
     assert Y.shape == (6 * N_STATES, 1)

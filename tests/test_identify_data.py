@@ -34,8 +34,11 @@ NOISE = 0.01
 RATE = 500.0
 DURATION = 20.0
 SUBSTEPS = 4
-JOINT = {"armature": np.linspace(0.05, 0.01, 6), "damping": np.linspace(2.0, 0.3, 6),
-         "frictionloss": np.array([0.2, 1.5, 0.7, 0.05, 0.05, 0.02])}
+JOINT = {
+    "armature": np.linspace(0.05, 0.01, 6),
+    "damping": np.linspace(2.0, 0.3, 6),
+    "frictionloss": np.array([0.2, 1.5, 0.7, 0.05, 0.05, 0.02]),
+}
 Q0 = np.array([0.0, -1.2, 1.0, -1.0, 0.5, 0.0])
 
 
@@ -46,8 +49,19 @@ def _fourier(coeffs, q0, omega, t):
     return q0 + s @ (a / wk).T - c @ (b / wk).T, c @ a.T + s @ b.T, -(s * wk) @ a.T + (c * wk) @ b.T
 
 
-def mujoco_log(urdf_text, coeffs, q0, omega, joint, duration=DURATION, rate=RATE, substeps=SUBSTEPS, seed=0,
-               q_noise=1e-5, tau_noise=NOISE):
+def mujoco_log(
+    urdf_text,
+    coeffs,
+    q0,
+    omega,
+    joint,
+    duration=DURATION,
+    rate=RATE,
+    substeps=SUBSTEPS,
+    seed=0,
+    q_noise=1e-5,
+    tau_noise=NOISE,
+):
     """``(t, q, tau)`` measured on MuJoCo's model of the URDF: PD + feed-forward tracking,
     torques held over each MuJoCo step (recorded at a sample: the mean of the two steps
     meeting there), noise added."""
@@ -57,8 +71,9 @@ def mujoco_log(urdf_text, coeffs, q0, omega, joint, duration=DURATION, rate=RATE
     h = 1.0 / (rate * substeps)
     m.opt.timestep = h
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
-    m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_LIMIT | mujoco.mjtDisableBit.mjDSBL_CONTACT
-                           | mujoco.mjtDisableBit.mjDSBL_EQUALITY)  # a URDF <mimic>: independent joints, as dynamo
+    m.opt.disableflags |= (
+        mujoco.mjtDisableBit.mjDSBL_LIMIT | mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_EQUALITY
+    )  # a URDF <mimic>: independent joints, as dynamo
     m_ff = mujoco.MjModel.from_xml_string(urdf_for_mujoco(urdf_text))
     m_ff.dof_armature[:], m_ff.dof_damping[:] = joint["armature"], joint["damping"]
     d_ff = mujoco.MjData(m_ff)
@@ -94,8 +109,13 @@ def mujoco_log(urdf_text, coeffs, q0, omega, joint, duration=DURATION, rate=RATE
 def true_joint_params(system, joint):
     out = {}
     for k, j in enumerate(system.q_names):
-        out.update({f"{j}/armature": joint["armature"][k], f"{j}/damping": joint["damping"][k],
-                    f"{j}/friction": joint["frictionloss"][k]})
+        out.update(
+            {
+                f"{j}/armature": joint["armature"][k],
+                f"{j}/damping": joint["damping"][k],
+                f"{j}/friction": joint["frictionloss"][k],
+            }
+        )
     return out
 
 
@@ -164,8 +184,13 @@ def test_physically_consistent_params(result, ur5):
         m = p[f"{b}/m"]
         assert m > 0
         h = np.array([p[f"{b}/m{a}"] for a in "xyz"])
-        I = np.array([[p[f"{b}/Ixx"], p[f"{b}/Ixy"], p[f"{b}/Ixz"]], [p[f"{b}/Ixy"], p[f"{b}/Iyy"], p[f"{b}/Iyz"]],  # noqa: E741
-                      [p[f"{b}/Ixz"], p[f"{b}/Iyz"], p[f"{b}/Izz"]]])
+        I = np.array(
+            [
+                [p[f"{b}/Ixx"], p[f"{b}/Ixy"], p[f"{b}/Ixz"]],
+                [p[f"{b}/Ixy"], p[f"{b}/Iyy"], p[f"{b}/Iyz"]],  # noqa: E741
+                [p[f"{b}/Ixz"], p[f"{b}/Iyz"], p[f"{b}/Izz"]],
+            ]
+        )
         c = h / m
         w = np.linalg.eigvalsh(I - m * (c @ c * np.eye(3) - np.outer(c, c)))
         assert w.min() > -1e-12 and 2 * w.max() <= w.sum() + 1e-9
@@ -208,7 +233,7 @@ def test_base_count_equals_pinocchio_rank(result, ur5):
     cols = [k for k, nm in enumerate(names) if nm.rsplit("/", 1)[1] not in ("armature", "damping", "friction")]
     rng = np.random.default_rng(1)
     q = np.asarray(ur5.sample_q(jax.random.PRNGKey(1), (200,)))
-    Y = identify_data.regressor_rows(ur5, q, rng.normal(size=(200, 6)), rng.normal(size=(200, 6)))[:, :len(names)]
+    Y = identify_data.regressor_rows(ur5, q, rng.normal(size=(200, 6)), rng.normal(size=(200, 6)))[:, : len(names)]
     assert identify.base_parameters(Y[:, cols], [names[k] for k in cols]).rank == inertial_rank
 
 
@@ -225,8 +250,16 @@ def test_report_folder_and_identified_urdf(result, ur5, tmp_path):
     identified M and bias (armature aside: URDF has none)."""
     out = str(tmp_path / "report")
     result.write(out)
-    for name in ("metrics.json", "parameters.json", "summary.txt", "heldout_torque.png", "residuals.png",
-                 "base_parameters.png", "identified.urdf", "identified.xml"):
+    for name in (
+        "metrics.json",
+        "parameters.json",
+        "summary.txt",
+        "heldout_torque.png",
+        "residuals.png",
+        "base_parameters.png",
+        "identified.urdf",
+        "identified.xml",
+    ):
         assert os.path.isfile(os.path.join(out, name)), name
     metrics = json.load(open(os.path.join(out, "metrics.json")))
     for key in ("n_params", "n_base_params", "heldout_torque_rel_rmse", "condition_number", "base_param_max_rel_error"):
@@ -280,8 +313,22 @@ def test_cli_identify(short_csv, tmp_path, capsys):
     from dynamo.cli import main
 
     out = str(tmp_path / "cli")
-    rc = main(["identify", "--robot", robot_path("ur5"), "--data", short_csv, "--out", out, "--min-speed", "0.05",
-               "--no-physical", "--heldout", "0.25"])
+    rc = main(
+        [
+            "identify",
+            "--robot",
+            robot_path("ur5"),
+            "--data",
+            short_csv,
+            "--out",
+            out,
+            "--min-speed",
+            "0.05",
+            "--no-physical",
+            "--heldout",
+            "0.25",
+        ]
+    )
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "held-out torque relative RMS error" in text
@@ -307,6 +354,7 @@ def test_dropped_and_jittered_samples_reported(ur5, short_csv):
 
 
 # -- bad data: one-line errors naming the column or the row ---------------------------------
+
 
 @pytest.fixture(scope="module")
 def good_log(ur5, log_csv):
@@ -380,14 +428,34 @@ def test_csv_errors(ur5, tmp_path, good_log):
 
 # -- excitation --------------------------------------------------------------------------------
 
+
 def test_excite_cli(tmp_path, capsys):
     """An optimized trajectory within the limits, at rest at t = 0, better conditioned than its
     random start; the CSV has t and q_<joint>."""
     from dynamo.cli import main
 
     out = str(tmp_path / "traj.csv")
-    rc = main(["excite", "--robot", robot_path("ur5"), "--out", out, "--steps", "30", "--grid", "40",
-               "--qd-max", "1.0", "--qdd-max", "2.0", "--rate", "100", "--fit", "inertial,viscous,coulomb"])
+    rc = main(
+        [
+            "excite",
+            "--robot",
+            robot_path("ur5"),
+            "--out",
+            out,
+            "--steps",
+            "30",
+            "--grid",
+            "40",
+            "--qd-max",
+            "1.0",
+            "--qdd-max",
+            "2.0",
+            "--rate",
+            "100",
+            "--fit",
+            "inertial,viscous,coulomb",
+        ]
+    )
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "condition number" in text
@@ -405,8 +473,14 @@ def test_excite_cli(tmp_path, capsys):
     assert np.allclose(qd[0], 0, atol=0.05)
 
 
-_UR5_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
-               "wrist_3_joint")
+_UR5_JOINTS = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
 
 
 def _read_csv(path):
@@ -421,9 +495,11 @@ def test_toml_identify_data(short_csv, tmp_path):
     from dynamo.experiments import run_config
 
     cfg = tmp_path / "ident.toml"
-    cfg.write_text(f'experiment = "identify_data"\nrobot = "{robot_path("ur5")}"\ndata = "{short_csv}"\n'
-                   'fit = ["inertial", "viscous", "coulomb", "offset", "armature"]\nmin_speed = 0.05\n'
-                   '[filter]\ncutoff_hz = 10.0\n[physical_fit]\nenabled = false\n')
+    cfg.write_text(
+        f'experiment = "identify_data"\nrobot = "{robot_path("ur5")}"\ndata = "{short_csv}"\n'
+        'fit = ["inertial", "viscous", "coulomb", "offset", "armature"]\nmin_speed = 0.05\n'
+        "[filter]\ncutoff_hz = 10.0\n[physical_fit]\nenabled = false\n"
+    )
     out = run_config(str(cfg), str(tmp_path / "run"), progress=False)
     metrics = json.load(open(os.path.join(out, "metrics.json")))
     assert metrics["heldout_torque_rel_rmse"]["overall"] < 2.5 * NOISE  # 8 s fitted

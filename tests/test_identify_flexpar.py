@@ -1,6 +1,7 @@
 """flexpar identification: τ = Y π of the tree (30 parameters), the projection that removes
 the loop-closure forces, the ranks (tree 26, closed chain 25) with their null vectors
 derived by hand, exact recovery from closed-chain data, and the identify_flexpar experiment."""
+
 import json
 
 import jax
@@ -46,8 +47,12 @@ def regressors(system, params, states):
     Y = np.asarray(jax.jit(lambda a, b, c: identify.stacked_regressor(system, a, b, c, params))(q, qd, qdd))
     A, b = (np.asarray(x) for x in base_kind.regression_equations(system, q, qd, qdd, jnp.zeros((N_STATES, 3)), params))
     P = np.asarray(jax.jit(jax.vmap(lambda q_: fp.identification_projection(q_, params)))(q))
-    np.testing.assert_allclose(A, np.einsum("nij,njp->nip", P, Y.reshape(N_STATES, 8, 30)).reshape(-1, 30),
-                               rtol=0, atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(
+        A,
+        np.einsum("nij,njp->nip", P, Y.reshape(N_STATES, 8, 30)).reshape(-1, 30),
+        rtol=0,
+        atol=1e-12 * np.abs(A).max(),
+    )
     assert np.abs(b).max() == 0.0
     u = jax.random.normal(jax.random.PRNGKey(9), (3,))
     Pu = identify.projected_input(system, q[0], u, params)
@@ -73,8 +78,12 @@ def test_torque_is_regressor_times_params(system, params, states, regressors):
     pi = pi0 * np.asarray(jax.random.uniform(jax.random.PRNGKey(1), (30,), minval=0.5, maxval=2.0))
     pi[spec.names.index("h5y")] *= -1.0  # centre of mass below EF
     fast = fp.make_system("correct", fast=True)
-    tau_of = jax.jit(lambda sysL, pi_: jax.vmap(lambda a, b, c: engine.inverse_dynamics(
-        sysL, a, b, c, spec.to_params(pi_, params), system.force))(q, qd, qdd), static_argnums=0)
+    tau_of = jax.jit(
+        lambda sysL, pi_: jax.vmap(
+            lambda a, b, c: engine.inverse_dynamics(sysL, a, b, c, spec.to_params(pi_, params), system.force)
+        )(q, qd, qdd),
+        static_argnums=0,
+    )
     for L in (system.lagrangian, fast.lagrangian):
         tau = np.asarray(tau_of(L, jnp.asarray(pi))).reshape(-1)
         np.testing.assert_allclose(Y @ pi, tau, rtol=0, atol=1e-12 * np.abs(tau).max())
@@ -117,8 +126,19 @@ def test_ranks_and_null_vectors(system, regressors):
     va = _vector(names, m3A=1.0, m1L=-2.0, I1zz=-0.5)
     vb = _vector(names, m5L=1.0, m3L=-2.0, I3zz=-0.5, m1L=2.0, I1zz=0.5)
     d = 1.0 / 1.5
-    vc = _vector(names, h5x=1.0, I5E=1.5, m4L=-2 * d, I4zz=-d / 2, m2L=2 * d, I2zz=d / 2,
-                 m3L=2 * d, I3zz=d / 2, m1L=-2 * d, I1zz=-d / 2)
+    vc = _vector(
+        names,
+        h5x=1.0,
+        I5E=1.5,
+        m4L=-2 * d,
+        I4zz=-d / 2,
+        m2L=2 * d,
+        I2zz=d / 2,
+        m3L=2 * d,
+        I3zz=d / 2,
+        m1L=-2 * d,
+        I1zz=-d / 2,
+    )
     zero = [_vector(names, m1A=1.0), _vector(names, m2A=1.0)]
     scale_Y, scale_A = np.abs(Y).max(), np.abs(A).max()
     for v in zero + [va, vb]:
@@ -188,7 +208,9 @@ def test_exact_closed_chain_data_give_the_base_parameters(system, params, regres
     coeffs, center, omega, _ = experiment._excitation(prep["config"], jax.random.PRNGKey(5), p)
     traj, qdd, info = experiment._measure(prep["config"], coeffs, center, omega, p)
     assert info["constraint_drift_max_m"] < 1e-10 and info["singularity_margin_min"] > 0.2
-    A, b = base_kind.regression_equations(system, traj.q, traj.qd, qdd, traj.u, params)  # compiled once (the experiment's)
+    A, b = base_kind.regression_equations(
+        system, traj.q, traj.qd, qdd, traj.u, params
+    )  # compiled once (the experiment's)
     base = base_kind.clean_base(system, regressors[1])
     beta = base.project(np.asarray(system.identification.from_params(params)))
     A = np.asarray(A)[:, base.independent]

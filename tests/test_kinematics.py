@@ -1,4 +1,5 @@
 """Kinematics helpers against independent references (matrix exponential, identities)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -88,7 +89,9 @@ def test_angular_velocities(rand):
     wb, ws = K.body_angular_velocity(rot, q, qd), K.spatial_angular_velocity(rot, q, qd)
     np.testing.assert_allclose(ws, R @ wb, atol=1e-14)
     # spatial ω = q̇1 y + q̇2 R_y(q1) x
-    expected = qd[0] * jnp.array([0.0, 1, 0]) + qd[1] * K.rotation_about(jnp.array([0.0, 1, 0]), q[0]) @ jnp.array([1.0, 0, 0])
+    expected = qd[0] * jnp.array([0.0, 1, 0]) + qd[1] * K.rotation_about(jnp.array([0.0, 1, 0]), q[0]) @ jnp.array(
+        [1.0, 0, 0]
+    )
     np.testing.assert_allclose(ws, expected, atol=1e-14)
 
 

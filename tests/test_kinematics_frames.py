@@ -55,24 +55,30 @@ def _record(robot, quantity, err):
 
 def _robot_path(rel):
     root = importlib.metadata.distribution("example-robot-data").locate_file(
-        "cmeel.prefix/share/example-robot-data/robots")
+        "cmeel.prefix/share/example-robot-data/robots"
+    )
     return str(root / rel)
 
 
 def _urdf_for_mujoco(text):
     text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", text, flags=re.DOTALL)
-    return text.replace("</robot>", '<mujoco><compiler discardvisual="true" fusestatic="true" '
-                        'balanceinertia="false" inertiafromgeom="false"/></mujoco></robot>')
+    return text.replace(
+        "</robot>",
+        '<mujoco><compiler discardvisual="true" fusestatic="true" '
+        'balanceinertia="false" inertiafromgeom="false"/></mujoco></robot>',
+    )
 
 
 def _states(system, seed, n=N_STATES):
-    return np.asarray(system.sample_q(jax.random.PRNGKey(seed), (n,))), \
-        np.random.default_rng(seed).normal(size=(n, system.n_dof))
+    return np.asarray(system.sample_q(jax.random.PRNGKey(seed), (n,))), np.random.default_rng(seed).normal(
+        size=(n, system.n_dof)
+    )
 
 
 def _all_quantities(kin, frames, detailed):
     """One program: pose and LWA Jacobian of every frame; all references, J̇ and the analytic
     Jacobian of the ``detailed`` frames. Batched over the states."""
+
     def run(q, qd):
         out = {}
         for f in frames:
@@ -107,7 +113,7 @@ def _pin_state(model, system, q, qd):
     for i, j in enumerate(jids):
         a = model.idx_qs[j]
         if model.nqs[j] == 2:  # a continuous joint: (cos, sin)
-            qp[a:a + 2] = np.cos(q[i]), np.sin(q[i])
+            qp[a : a + 2] = np.cos(q[i]), np.sin(q[i])
         else:
             qp[a] = q[i]
         vp[model.idx_vs[j]] = qd[i]
@@ -174,8 +180,14 @@ def test_body_jacobians_match_mujoco(urdf):
     system, res = urdf["system"], urdf["res"]
     with open(urdf["path"]) as fh:
         m = mujoco.MjModel.from_xml_string(_urdf_for_mujoco(fh.read()))
-    _mujoco_check(system, m, urdf["Q"], lambda f, s: (res[f]["R"][s], res[f]["p"][s]),
-                  lambda f, s: res[f]["local_world_aligned"][s], urdf["key"])
+    _mujoco_check(
+        system,
+        m,
+        urdf["Q"],
+        lambda f, s: (res[f]["R"][s], res[f]["p"][s]),
+        lambda f, s: res[f]["local_world_aligned"][s],
+        urdf["key"],
+    )
 
 
 def test_jacobian_dot_times_qd_matches_finite_differences(urdf):
@@ -217,8 +229,9 @@ def test_analytic_jacobian(urdf):
         J = res[tip]["local_world_aligned"][s]
         np.testing.assert_allclose(Ja[:3], J[:3], atol=1e-14)
         np.testing.assert_allclose(_rate_map_here(angles) @ Ja[3:], J[3:], atol=1e-12)
-        np.testing.assert_allclose(np.asarray(K.rpy_rate_matrix(jnp.asarray(angles))), _rate_map_here(angles),
-                                   atol=1e-14)
+        np.testing.assert_allclose(
+            np.asarray(K.rpy_rate_matrix(jnp.asarray(angles))), _rate_map_here(angles), atol=1e-14
+        )
 
 
 @pytest.fixture(scope="module")
@@ -256,6 +269,7 @@ def test_dtype_float32_and_grad(ur5):
 
 # -- serial arms (arm6.xml) and an MJCF tree of the same file ----------------------------
 
+
 @pytest.mark.parametrize("kind", ["serial_arm", "mjcf_tree"])
 def test_arm6_matches_mujoco(kind):
     system = serial_arm.from_mjcf(ARM6).system if kind == "serial_arm" else systems.from_mjcf(ARM6)
@@ -263,10 +277,12 @@ def test_arm6_matches_mujoco(kind):
     m = mujoco.MjModel.from_xml_path(ARM6)
     Q, _ = _states(system, 4)
     kin, names = system.kinematics, [f for f in system.frame_names if f != "world"]
-    res = jax.device_get(jax.jit(lambda q: {f: (K.forward_kinematics(kin, q, f), K.frame_jacobian(kin, q, f))
-                                            for f in names})(Q))
-    _mujoco_check(system, m, Q, lambda f, s: (res[f][0][0][s], res[f][0][1][s]), lambda f, s: res[f][1][s],
-                  f"arm6 {kind}")
+    res = jax.device_get(
+        jax.jit(lambda q: {f: (K.forward_kinematics(kin, q, f), K.frame_jacobian(kin, q, f)) for f in names})(Q)
+    )
+    _mujoco_check(
+        system, m, Q, lambda f, s: (res[f][0][0][s], res[f][0][1][s]), lambda f, s: res[f][1][s], f"arm6 {kind}"
+    )
 
 
 SITES_XML = """<mujoco model="sites">
@@ -306,18 +322,28 @@ def test_sites_and_jacobian_dot_match_mujoco(kind):
         system = systems.from_mjcf(xml)
     else:
         with open(ARM6) as fh:
-            xml = fh.read().replace('<inertial pos="0 0.02 0" mass="0.2"',
-                                    '<site name="flange" pos="0.02 0.03 0.08" euler="0.2 0.1 0.3"/>'
-                                    '<inertial pos="0 0.02 0" mass="0.2"')
+            xml = fh.read().replace(
+                '<inertial pos="0 0.02 0" mass="0.2"',
+                '<site name="flange" pos="0.02 0.03 0.08" euler="0.2 0.1 0.3"/><inertial pos="0 0.02 0" mass="0.2"',
+            )
         system = serial_arm.from_mjcf(xml).system
     m = mujoco.MjModel.from_xml_string(xml)
     sites = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, i) for i in range(m.nsite)]
     assert set(sites) <= set(system.frame_names)
     kin = system.kinematics
     Q, QD = _states(system, 5, 2)
-    res = jax.device_get(jax.jit(lambda q, qd: {f: (K.forward_kinematics(kin, q, f), K.frame_jacobian(kin, q, f),
-                                                    K.frame_jacobian_time_derivative(kin, q, qd, f))
-                                                for f in sites})(Q, QD))
+    res = jax.device_get(
+        jax.jit(
+            lambda q, qd: {
+                f: (
+                    K.forward_kinematics(kin, q, f),
+                    K.frame_jacobian(kin, q, f),
+                    K.frame_jacobian_time_derivative(kin, q, qd, f),
+                )
+                for f in sites
+            }
+        )(Q, QD)
+    )
     d = mujoco.MjData(m)
     jnt = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j): j for j in range(m.njnt)}
     vadr = [int(m.jnt_dofadr[jnt[n]]) for n in system.q_names]
@@ -327,18 +353,29 @@ def test_sites_and_jacobian_dot_match_mujoco(kind):
         mujoco.mj_forward(m, d)
         for i, f in enumerate(sites):
             (R, p), J, Jd = res[f]
-            assert _record(f"sites {kind}", "pose (MuJoCo)", max(_rel(R[s], d.site_xmat[i].reshape(3, 3)),
-                                                                 _rel(p[s], d.site_xpos[i]))) < TOL
+            assert (
+                _record(
+                    f"sites {kind}",
+                    "pose (MuJoCo)",
+                    max(_rel(R[s], d.site_xmat[i].reshape(3, 3)), _rel(p[s], d.site_xpos[i])),
+                )
+                < TOL
+            )
             jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
             mujoco.mj_jacSite(m, d, jacp, jacr, i)
-            assert _record(f"sites {kind}", "J (MuJoCo mj_jacSite)",
-                           _rel(J[s], np.concatenate([jacp, jacr])[:, vadr])) < TOL, f
+            assert (
+                _record(f"sites {kind}", "J (MuJoCo mj_jacSite)", _rel(J[s], np.concatenate([jacp, jacr])[:, vadr]))
+                < TOL
+            ), f
             mujoco.mj_jacDot(m, d, jacp, jacr, d.site_xpos[i], int(m.site_bodyid[i]))
-            assert _record(f"sites {kind}", "Jdot (MuJoCo mj_jacDot)",
-                           _rel(Jd[s], np.concatenate([jacp, jacr])[:, vadr])) < TOL, f
+            assert (
+                _record(f"sites {kind}", "Jdot (MuJoCo mj_jacDot)", _rel(Jd[s], np.concatenate([jacp, jacr])[:, vadr]))
+                < TOL
+            ), f
 
 
 # -- the registered rigid robots ---------------------------------------------------------
+
 
 def test_carm_frames_match_its_kinematics_module():
     system = systems.load("carm")
@@ -346,19 +383,32 @@ def test_carm_frames_match_its_kinematics_module():
     params = dict(system.params)
     Q = np.asarray(carm_kinematics.sample_q(jax.random.PRNGKey(1), (2,)))
     names, with_j = system.frame_names, ("wrist", "port")
-    run = jax.jit(lambda q: ({f: system.forward_kinematics(q, f) for f in names},
-                             {f: system.frame_jacobian(q, f) for f in with_j}))
+    run = jax.jit(
+        lambda q: (
+            {f: system.forward_kinematics(q, f) for f in names},
+            {f: system.frame_jacobian(q, f) for f in with_j},
+        )
+    )
     poses, jacs = jax.device_get(run(Q))
 
     def oracle(q):
         port = lambda x: carm_kinematics.base_to_port(x, params)
-        return (carm_kinematics.link_transforms(q, params), carm_kinematics.forward_kinematics(q, params), port(q),
-                carm_kinematics.jacobian(q, params), jax.jacfwd(port)(q)[:3, 3])
+        return (
+            carm_kinematics.link_transforms(q, params),
+            carm_kinematics.forward_kinematics(q, params),
+            port(q),
+            carm_kinematics.jacobian(q, params),
+            jax.jacfwd(port)(q)[:3, 3],
+        )
 
     links, wrist, port, J_wrist, dp_port = jax.device_get(jax.jit(jax.vmap(oracle))(Q))
     for s in range(len(Q)):
-        want = {"base": np.eye(4), **{f"link{i + 1}": links[s, i] for i in range(6)}, "wrist": wrist[s],
-                "port": port[s]}
+        want = {
+            "base": np.eye(4),
+            **{f"link{i + 1}": links[s, i] for i in range(6)},
+            "wrist": wrist[s],
+            "port": port[s],
+        }
         for f, T in want.items():
             np.testing.assert_allclose(poses[f][0][s], T[:3, :3], atol=1e-14)
             np.testing.assert_allclose(poses[f][1][s], T[:3, 3], atol=1e-14)
@@ -373,8 +423,13 @@ def test_phantom_frames_match_its_module():
     Q = np.asarray(phantom.workspace_sample(jax.random.PRNGKey(2), (2,)))
     names = system.frame_names
     tip = "end_effector"
-    run = jax.jit(lambda q: ({f: system.forward_kinematics(q, f) for f in names}, system.frame_jacobian(q, tip),
-                             system.frame_jacobian(q, tip, reference="local")))
+    run = jax.jit(
+        lambda q: (
+            {f: system.forward_kinematics(q, f) for f in names},
+            system.frame_jacobian(q, tip),
+            system.frame_jacobian(q, tip, reference="local"),
+        )
+    )
     poses, J, J_local = jax.device_get(run(Q))
 
     def oracle(q):
@@ -414,6 +469,7 @@ def test_params_enter_function_kinematics_and_are_differentiable():
 
 # -- errors --------------------------------------------------------------------------------
 
+
 def test_errors(ur5):
     system, tip, Q4 = ur5
     q = Q4[0]
@@ -428,8 +484,11 @@ def test_errors(ur5):
     with pytest.raises(InputError, match="same batch shape"):
         system.frame_jacobian_time_derivative(q, np.stack([q, q]), tip)
     pendulum = dynamo.System(lambda q, qd, p: 0.5 * qd[0] ** 2 + jnp.cos(q[0]), q_names=("phi",), name="pendulum")
-    for call in (lambda: pendulum.forward_kinematics([0.1], "tip"), lambda: pendulum.frame_names,
-                 lambda: pendulum.frame_jacobian([0.1], "tip")):
+    for call in (
+        lambda: pendulum.forward_kinematics([0.1], "tip"),
+        lambda: pendulum.frame_names,
+        lambda: pendulum.frame_jacobian([0.1], "tip"),
+    ):
         with pytest.raises(InputError, match="system 'pendulum' has no kinematics"):
             call()
 

@@ -96,9 +96,12 @@ def _check_all_forms(s, q, qd, tau, ref, forms=("auto", "engine", "aba", "jacobi
     assert _rel(s.gravity(q), ref["gravity"]) <= TOL
     for form in forms:
         M, b = fast.dynamics(s, q, qd, form=form)
-        errs = {"M": _rel(M, ref["M"]), "bias": _rel(b, ref["bias"]),
-                "qdd": _rel(s.forward_dynamics(q, qd, u, form=form), ref["qdd"]),
-                "tau": _rel(s.inverse_dynamics(q, qd, ref["qdd"], form=form), u)}
+        errs = {
+            "M": _rel(M, ref["M"]),
+            "bias": _rel(b, ref["bias"]),
+            "qdd": _rel(s.forward_dynamics(q, qd, u, form=form), ref["qdd"]),
+            "tau": _rel(s.inverse_dynamics(q, qd, ref["qdd"], form=form), u),
+        }
         assert max(errs.values()) <= TOL, (s.name, form, errs)
 
 
@@ -130,8 +133,15 @@ def test_third_party_urdf_vs_pinocchio_and_mujoco(name, request):
     q, qd, tau = _states(s, 1)
     # auto (= aba): q̈ by the articulated-body algorithm, M by the composite-rigid-body
     # algorithm, bias and τ by Newton–Euler; jacobian: M in Jacobian form, the bias by JVPs
-    _check_all_forms(s, q, qd, tau, _pinocchio_reference(pin.buildModelFromUrdf(path), s.q_names, q, qd, tau),
-                     forms=("auto",), passive_in_qdd=False)
+    _check_all_forms(
+        s,
+        q,
+        qd,
+        tau,
+        _pinocchio_reference(pin.buildModelFromUrdf(path), s.q_names, q, qd, tau),
+        forms=("auto",),
+        passive_in_qdd=False,
+    )
     with open(path) as f:
         m = mujoco.MjModel.from_xml_string(urdf_for_mujoco(f.read()))
     _check_all_forms(s, q, qd, tau, _mujoco_reference(m, s.q_names, q, qd, tau), forms=("jacobian",))
@@ -141,8 +151,10 @@ def test_structure_of_the_panda(panda):
     """The file's names; the fingers are a branch of two prismatic joints off the hand (the
     hand, the TCP and link8 fused into link7); the joint limits and damping are the file's."""
     t = panda.chain
-    assert panda.q_names == tuple(f"panda_joint{i}" for i in range(1, 8)) + ("panda_finger_joint1",
-                                                                              "panda_finger_joint2")
+    assert panda.q_names == tuple(f"panda_joint{i}" for i in range(1, 8)) + (
+        "panda_finger_joint1",
+        "panda_finger_joint2",
+    )
     assert t.joint_types == ("revolute",) * 7 + ("prismatic",) * 2
     assert t.parent == (-1, 0, 1, 2, 3, 4, 5, 6, 6)
     assert t.frames_fixed["panda_hand"][0] == 6 and t.frames_fixed["panda_link0"][0] == -1
@@ -221,9 +233,13 @@ def test_missing_meshes_are_no_error(tmp_path):
     moved = tmp_path / "ur5.urdf"
     moved.write_text(text)
     assert systems.from_urdf(str(moved)).n_dof == 6
-    mjcf = ('<mujoco><asset><mesh name="m" file="{}"/></asset><worldbody><body name="a">'
-            '<joint name="j" axis="0 0 1"/>{}<geom type="mesh" mesh="m"/></body></worldbody></mujoco>')
-    ok = systems.from_mjcf(mjcf.format(tmp_path / "missing.stl", '<inertial pos="0.1 0 0" mass="1" diaginertia="1 1 1"/>'))
+    mjcf = (
+        '<mujoco><asset><mesh name="m" file="{}"/></asset><worldbody><body name="a">'
+        '<joint name="j" axis="0 0 1"/>{}<geom type="mesh" mesh="m"/></body></worldbody></mujoco>'
+    )
+    ok = systems.from_mjcf(
+        mjcf.format(tmp_path / "missing.stl", '<inertial pos="0.1 0 0" mass="1" diaginertia="1 1 1"/>')
+    )
     assert ok.params["a/m"] == 1.0
     with pytest.raises(errors.InputError, match="body 'a' takes its inertia from a mesh"):
         systems.from_mjcf(mjcf.format(tmp_path / "missing.stl", ""))
@@ -267,21 +283,31 @@ URDF = """<robot name="r">
 </robot>"""
 
 
-@pytest.mark.parametrize("text, match", [
-    (URDF.format(mass=-1, ixx=1, jtype="revolute", parent="base"), "link 'a' has negative mass"),
-    (URDF.format(mass=1, ixx=5, jtype="revolute", parent="base"), "link 'a' has a non-physical inertia"),
-    (URDF.format(mass=1, ixx=1, jtype="floating", parent="base"), "joint 'j' is floating"),
-    (URDF.format(mass=1, ixx=1, jtype="spherical", parent="base"), "joint 'j' has type 'spherical'"),
-    (URDF.format(mass=1, ixx=1, jtype="revolute", parent="nowhere"), "its parent link 'nowhere' is not"),
-    (URDF.format(mass=1, ixx=1, jtype="fixed", parent="base"), "has no revolute, continuous or prismatic joint"),
-    (URDF.format(mass=1, ixx=1, jtype="revolute", parent="base").replace(
-        '<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>', ""),
-     "M is singular"),
-    (URDF.replace('<link name="base"/>', '<link name="base"/><link name="other"/>').format(
-        mass=1, ixx=1, jtype="revolute", parent="base"), "expected one root link, found 2"),
-    ("<robot name='r'><link name='a'>", "is not valid XML"),
-    ("<mujoco/>", "expected <robot>"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (URDF.format(mass=-1, ixx=1, jtype="revolute", parent="base"), "link 'a' has negative mass"),
+        (URDF.format(mass=1, ixx=5, jtype="revolute", parent="base"), "link 'a' has a non-physical inertia"),
+        (URDF.format(mass=1, ixx=1, jtype="floating", parent="base"), "joint 'j' is floating"),
+        (URDF.format(mass=1, ixx=1, jtype="spherical", parent="base"), "joint 'j' has type 'spherical'"),
+        (URDF.format(mass=1, ixx=1, jtype="revolute", parent="nowhere"), "its parent link 'nowhere' is not"),
+        (URDF.format(mass=1, ixx=1, jtype="fixed", parent="base"), "has no revolute, continuous or prismatic joint"),
+        (
+            URDF.format(mass=1, ixx=1, jtype="revolute", parent="base").replace(
+                '<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>', ""
+            ),
+            "M is singular",
+        ),
+        (
+            URDF.replace('<link name="base"/>', '<link name="base"/><link name="other"/>').format(
+                mass=1, ixx=1, jtype="revolute", parent="base"
+            ),
+            "expected one root link, found 2",
+        ),
+        ("<robot name='r'><link name='a'>", "is not valid XML"),
+        ("<mujoco/>", "expected <robot>"),
+    ],
+)
 def test_bad_urdf_is_one_line(text, match):
     with pytest.raises(errors.InputError, match=match) as info:
         systems.from_urdf(text)
@@ -343,12 +369,13 @@ def test_tuning_through_a_loaded_robot(ur5):
     G = ur5.gravity(q_goal)
 
     def policy(t, x, gains):
-        q, qd = x[:ur5.n_dof], x[ur5.n_dof:]
+        q, qd = x[: ur5.n_dof], x[ur5.n_dof :]
         return G + jnp.exp(gains[0]) * (q_goal - q) - jnp.exp(gains[1]) * qd
 
     def loss(gains, _):
-        traj = dynamo.simulate(ur5, q0, jnp.zeros_like(q0), dt=2e-3, steps=40, policy=policy,
-                               policy_params=gains, check_finite=False)
+        traj = dynamo.simulate(
+            ur5, q0, jnp.zeros_like(q0), dt=2e-3, steps=40, policy=policy, policy_params=gains, check_finite=False
+        )
         return dynamo.tune.itae(traj.t, traj.q - q_goal)
 
     result = dynamo.tune.tune(loss, jnp.array([3.0, 1.0]), steps=3, learning_rate=0.3, grad="forward")

@@ -4,6 +4,7 @@ The heavy comparisons run once (1000 random workspace states, one vmapped, jitte
 dynamo.verification.phantom) and each row is asserted here; the remaining tests pin down the
 erratum and the paper's internal consistency.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -50,8 +51,11 @@ def test_every_check_present(rows):
 def test_check_passes(rows, check):
     row = rows[check]
     assert row.errors is not None and row.errors.size >= 1
-    if check not in ("numeric Tau coefficients (appendix)", "torques lie in the printed Tau structure",
-                     "system params = printed values (eqs 29-75)"):
+    if check not in (
+        "numeric Tau coefficients (appendix)",
+        "torques lie in the printed Tau structure",
+        "system params = printed values (eqs 29-75)",
+    ):
         assert row.errors.size == 1000  # one error per random state
     assert row.passed, f"{check}: max error {row.max_error:.3e} vs tolerance {row.tolerance:.0e}"
 
@@ -122,7 +126,9 @@ def test_gradients_wrt_params_finite_and_correct(phantom):
     p = phantom.check_params()
     f = jax.jit(lambda mbe: phantom.inverse_dynamics(q, qd, qdd, {**p, "mbe": mbe})[1])
     eps = 1e-6
-    np.testing.assert_allclose(jax.jit(jax.grad(f))(p["mbe"]), (f(p["mbe"] + eps) - f(p["mbe"] - eps)) / (2 * eps), rtol=1e-8)
+    np.testing.assert_allclose(
+        jax.jit(jax.grad(f))(p["mbe"]), (f(p["mbe"] + eps) - f(p["mbe"] - eps)) / (2 * eps), rtol=1e-8
+    )
 
 
 def test_registry(phantom):

@@ -48,13 +48,28 @@ from hypothesis.extra.numpy import arrays
 
 import jax
 
-from _dynamics_kit import (BATCH, ENERGY_STEPS, GRAD_EXAMPLES, NAMES, VARIANTS, check_residuals, drawn_state,
-                           grad_check, job, record, sampler, scale, spec, start)
+from _dynamics_kit import (
+    BATCH,
+    ENERGY_STEPS,
+    GRAD_EXAMPLES,
+    NAMES,
+    VARIANTS,
+    check_residuals,
+    drawn_state,
+    grad_check,
+    job,
+    record,
+    sampler,
+    scale,
+    spec,
+    start,
+)
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _compile_everything_ahead():
     start("invariants", "energy", "grads")  # two worker threads; each test waits for its own
+
 
 # exactly 0 (rest) or at least 1e-6 of the scale: far smaller speeds only measure underflow
 ELEMENT = st.one_of(st.just(0.0), st.floats(1e-6, 1.0), st.floats(-1.0, -1e-6))

@@ -1,6 +1,7 @@
 """dynamo._runtime: the XLA:CPU settings of dynamo's entry points prevent the batched-LAPACK
 deadlock (benchmarks/xla_cpu_deadlock.py; on this project's 2-core machines it hangs 3 of 3
 times with XLA's default intra-op pool)."""
+
 import os
 import subprocess
 import sys
@@ -43,20 +44,26 @@ def test_two_concurrent_batched_solves_finish():
     """Two independent batched LU solves per scan step, in a fresh process with the entry
     points' settings (inherited from this one): it must finish, not wedge at 0 % CPU."""
     try:
-        subprocess.run([sys.executable, SCRIPT, "--child"], env=dict(os.environ), timeout=240, check=True,
-                       capture_output=True)
+        subprocess.run(
+            [sys.executable, SCRIPT, "--child"], env=dict(os.environ), timeout=240, check=True, capture_output=True
+        )
     except subprocess.TimeoutExpired:
         pytest.fail("the batched-solve program did not finish in 240 s: XLA:CPU deadlock (dynamo/_runtime.py)")
 
 
-CPU_DEVICES = ("from dynamo._runtime import one_cpu_device_per_core; set_it = one_cpu_device_per_core(); "
-               "import jax; print(set_it, len(jax.devices()))")
+CPU_DEVICES = (
+    "from dynamo._runtime import one_cpu_device_per_core; set_it = one_cpu_device_per_core(); "
+    "import jax; print(set_it, len(jax.devices()))"
+)
 
 
-@pytest.mark.parametrize("user_setting, expected", [
-    ({}, f"True {os.cpu_count()}"),                  # what `dynamo bench` does: one CPU device per core
-    ({"JAX_NUM_CPU_DEVICES": "3"}, "False 3"),       # a user's own setting wins
-])
+@pytest.mark.parametrize(
+    "user_setting, expected",
+    [
+        ({}, f"True {os.cpu_count()}"),  # what `dynamo bench` does: one CPU device per core
+        ({"JAX_NUM_CPU_DEVICES": "3"}, "False 3"),  # a user's own setting wins
+    ],
+)
 def test_one_cpu_device_per_core(user_setting, expected):
     env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
     env.update(user_setting, JAX_PLATFORMS="cpu")

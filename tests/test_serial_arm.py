@@ -5,6 +5,7 @@ Models: the benchmark's reference arm6.xml (read as MJCF) and generated arms of 
 links (written as MJCF, read back through MuJoCo's compiler). Errors are relative to the
 largest entry: |ΔM_ij| / max|M|, |Δb_i| / max|b| per state.
 """
+
 import os
 
 import jax
@@ -104,17 +105,28 @@ def test_generate_rejects_bad_n(n):
         serial_arm.generate(n)
 
 
-@pytest.mark.parametrize("xml, match", [
-    ("<mujoco><worldbody><body><joint type='slide'/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/>"
-     "</body></worldbody></mujoco>", "not a hinge"),
-    ("<mujoco><worldbody><body><joint/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/></body>"
-     "<body><joint/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/></body></worldbody></mujoco>",
-     "serial chain"),
-    ("<mujoco><worldbody><body><joint damping='1'/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/>"
-     "</body></worldbody></mujoco>", "damping"),
-    ("<mujoco><worldbody><body>", "cannot compile"),
-    ("/no/such/file.xml", "does not exist"),
-])
+@pytest.mark.parametrize(
+    "xml, match",
+    [
+        (
+            "<mujoco><worldbody><body><joint type='slide'/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/>"
+            "</body></worldbody></mujoco>",
+            "not a hinge",
+        ),
+        (
+            "<mujoco><worldbody><body><joint/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/></body>"
+            "<body><joint/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/></body></worldbody></mujoco>",
+            "serial chain",
+        ),
+        (
+            "<mujoco><worldbody><body><joint damping='1'/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/>"
+            "</body></worldbody></mujoco>",
+            "damping",
+        ),
+        ("<mujoco><worldbody><body>", "cannot compile"),
+        ("/no/such/file.xml", "does not exist"),
+    ],
+)
 def test_from_mjcf_rejects_what_it_cannot_model(xml, match):
     with pytest.raises(errors.InputError, match=match):
         serial_arm.from_mjcf(xml)

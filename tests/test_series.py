@@ -1,4 +1,5 @@
 """dynamo._core.series: sinc and cosc and their first three derivatives against mpmath."""
+
 import jax
 import jax.numpy as jnp
 import mpmath as mp
@@ -7,8 +8,23 @@ import pytest
 
 from dynamo._core.series import SERIES_RADIUS, cosc, sinc
 
-POINTS = [0.0, 1e-12, -1e-12, 1e-6, -1e-3, 0.1, -0.5, 1.05, -2.05, 2.9999999, SERIES_RADIUS, -3.0000001,
-          3.7, -6.0, 30.0]
+POINTS = [
+    0.0,
+    1e-12,
+    -1e-12,
+    1e-6,
+    -1e-3,
+    0.1,
+    -0.5,
+    1.05,
+    -2.05,
+    2.9999999,
+    SERIES_RADIUS,
+    -3.0000001,
+    3.7,
+    -6.0,
+    30.0,
+]
 
 
 def _mp_sinc(t):

@@ -9,6 +9,7 @@ of a few entries (measured: ≤ 2.2e-16 absolute, one ulp), which the regressor 
 XLA fixes the device count when its backend starts, so the 4-device runs happen in a
 subprocess with ``--xla_force_host_platform_device_count=4``; this process checks errors.
 """
+
 import json
 import os
 import subprocess
@@ -39,12 +40,15 @@ PENDULUM = textwrap.dedent("""
     PENDULUM = System("double_pendulum", ("a", "b"), _pendulum_lagrangian, {"m1": 1.0, "m2": 0.5})
 """)
 
-SCRIPT = textwrap.dedent("""
+SCRIPT = (
+    textwrap.dedent("""
     import json, jax, jax.numpy as jnp, numpy as np
     jax.config.update("jax_enable_x64", True)
     import dynamo
     from dynamo import identify, systems
-""") + PENDULUM + textwrap.dedent("""
+""")
+    + PENDULUM
+    + textwrap.dedent("""
     out = {"devices": len(jax.devices())}
     s = PENDULUM
     k = jax.random.split(jax.random.PRNGKey(0), 4)
@@ -93,6 +97,7 @@ SCRIPT = textwrap.dedent("""
     out["fast_ulps"] = worst
     print("RESULT", json.dumps(out))
 """)
+)
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +109,7 @@ def four_devices():
     run = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]
     line = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT ")][-1]
-    return json.loads(line[len("RESULT "):])
+    return json.loads(line[len("RESULT ") :])
 
 
 def test_four_cpu_devices(four_devices):
@@ -160,8 +165,10 @@ def test_fast_rollout_devices_one_device_and_bad_input():
     b = fast.rollout(arm, q0, -q0, dt=1e-3, steps=5, devices="all")
     for x, y in zip(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    np.testing.assert_array_equal(np.asarray(fast.forward_dynamics(arm, q0, -q0, q0)),
-                                  np.asarray(fast.forward_dynamics(arm, q0, -q0, q0, devices="all")))
+    np.testing.assert_array_equal(
+        np.asarray(fast.forward_dynamics(arm, q0, -q0, q0)),
+        np.asarray(fast.forward_dynamics(arm, q0, -q0, q0, devices="all")),
+    )
     with pytest.raises(InputError, match="devices= shards a batch"):
         fast.forward_dynamics(arm, q0[0], q0[0], q0[0], devices="all")
     with pytest.raises(InputError, match="devices= shards a batch: give states of shape"):

@@ -1,4 +1,5 @@
 """Rollouts: energy conservation, power balance, differentiability, batching, bad input."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -82,9 +83,18 @@ def test_grad_through_rollout():
     p = PENDULUM.check_params()
 
     def loss(mass, gains):
-        traj = dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=200, save_every=10,
-                               params={**p, "m": mass}, policy=feedback, policy_params=gains)
-        return jnp.sum(traj.q ** 2) + jnp.sum(traj.qd[:, -1])
+        traj = dynamo.simulate(
+            PENDULUM,
+            q0,
+            qd0,
+            dt=1e-2,
+            steps=200,
+            save_every=10,
+            params={**p, "m": mass},
+            policy=feedback,
+            policy_params=gains,
+        )
+        return jnp.sum(traj.q**2) + jnp.sum(traj.qd[:, -1])
 
     gains = jnp.array([2.0, 0.5])
     loss_jit = jax.jit(loss)
@@ -102,7 +112,9 @@ def test_batched_params():
     p = PENDULUM.check_params()
     batch = {"m": jnp.array([1.0, 2.0]), "l": jnp.array([0.5, 0.5]), "c": jnp.array([0.1, 0.3])}
     traj = dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=200, save_every=10, params=batch, batch_params=True)
-    alone = dynamo.simulate(PENDULUM, q0[1], qd0[1], dt=1e-2, steps=200, save_every=10, params={**p, "m": 2.0, "c": 0.3})
+    alone = dynamo.simulate(
+        PENDULUM, q0[1], qd0[1], dt=1e-2, steps=200, save_every=10, params={**p, "m": 2.0, "c": 0.3}
+    )
     np.testing.assert_allclose(traj.q[1], alone.q, rtol=1e-12)
     assert not np.allclose(traj.q[0], traj.q[1])
     with pytest.raises(InputError, match="state batch 2 and parameter batch 3 differ"):
@@ -127,7 +139,10 @@ def _runaway():
 def test_non_finite_state_reports_step_and_batch():
     s = _runaway()
     q0 = jnp.array([[0.1], [3.0], [0.2]])
-    with pytest.raises(NonFiniteStateError, match=r"runaway rollout produced its first non-finite state at step \d+ in batch element 1;"):
+    with pytest.raises(
+        NonFiniteStateError,
+        match=r"runaway rollout produced its first non-finite state at step \d+ in batch element 1;",
+    ):
         dynamo.simulate(s, q0, jnp.zeros_like(q0), dt=0.01, steps=400)
 
 
@@ -151,6 +166,7 @@ def test_simulate_bad_input(phantom):
 
 # -- forms: simulate's q̈ from dynamo.fast ---------------------------------------------
 
+
 def _drive(t, x, k):
     """A policy that exercises every term: PD towards a point plus a sinusoid."""
     n = x.shape[0] // 2
@@ -161,8 +177,17 @@ def _drive(t, x, k):
 def phantom_forms(phantom):
     q0 = phantom.sample_q(jax.random.PRNGKey(5), (3,))
     qd0 = jax.random.uniform(jax.random.PRNGKey(6), (3, 3), minval=-1.0, maxval=1.0)
-    run = lambda form: dynamo.simulate(phantom, q0, qd0, dt=1e-3, steps=300, save_every=10,  # noqa: E731
-                                       policy=_drive, policy_params=2.0, form=form)
+    run = lambda form: dynamo.simulate(
+        phantom,
+        q0,
+        qd0,
+        dt=1e-3,
+        steps=300,
+        save_every=10,  # noqa: E731
+        policy=_drive,
+        policy_params=2.0,
+        form=form,
+    )
     # (linearized is checked against the engine in test_fast; auto is trigonometric here)
     return {form: run(form) for form in ("engine", "auto", "trigonometric", "trigonometric_compact")}
 
@@ -183,23 +208,37 @@ def test_simulate_auto_gradient_and_parameter_batch_match_the_engine():
     p = PENDULUM.check_params()
 
     def loss(mass, form):
-        traj = dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=100, save_every=10,
-                               params={**p, "m": mass}, policy=feedback, policy_params=jnp.array([2.0, 0.5]),
-                               form=form)
-        return jnp.sum(traj.q ** 2) + jnp.sum(traj.qd[:, -1])
+        traj = dynamo.simulate(
+            PENDULUM,
+            q0,
+            qd0,
+            dt=1e-2,
+            steps=100,
+            save_every=10,
+            params={**p, "m": mass},
+            policy=feedback,
+            policy_params=jnp.array([2.0, 0.5]),
+            form=form,
+        )
+        return jnp.sum(traj.q**2) + jnp.sum(traj.qd[:, -1])
 
     g_auto = jax.jit(jax.grad(lambda m: loss(m, "auto")))(1.3)
     g_engine = jax.jit(jax.grad(lambda m: loss(m, "engine")))(1.3)
     np.testing.assert_allclose(g_auto, g_engine, rtol=1e-11)
     batch = {"m": jnp.array([1.0, 2.0]), "l": jnp.array([0.5, 0.7]), "c": jnp.array([0.1, 0.3])}
-    runs = [dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=100, params=batch, batch_params=True, form=f)
-            for f in ("auto", "engine")]
+    runs = [
+        dynamo.simulate(PENDULUM, q0, qd0, dt=1e-2, steps=100, params=batch, batch_params=True, form=f)
+        for f in ("auto", "engine")
+    ]
     np.testing.assert_allclose(runs[0].q, runs[1].q, rtol=0, atol=1e-12)
 
 
 def test_simulate_bad_form(phantom):
     q0 = jnp.zeros(3)
-    with pytest.raises(InputError, match="form must be one of auto, engine, linearized, jacobian, aba, trigonometric, trigonometric_compact or a dynamo.forms.Form, got 'fast'"):
+    with pytest.raises(
+        InputError,
+        match="form must be one of auto, engine, linearized, jacobian, aba, trigonometric, trigonometric_compact or a dynamo.forms.Form, got 'fast'",
+    ):
         dynamo.simulate(phantom, q0, q0, dt=1e-3, steps=10, form="fast")
     # the particle's V = −x⁴ is not of degree ≤ 2: the trigonometric form refuses it, auto falls back
     with pytest.raises(InputError, match="form 'trigonometric' does not apply to 'runaway'"):

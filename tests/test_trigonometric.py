@@ -7,6 +7,7 @@ Hessian and JVP, LAPACK) to 1e-12 relative, at states off the interpolation grid
 a prismatic coordinate, outside the nodes' span). The PHANToM's term count is checked
 against the printed closed form, and systems the form cannot represent must be refused.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -75,7 +76,7 @@ def test_derivatives_through_coefficients(case):
     plan must keep."""
     s, q, qd, *_ = case
     p = {k: jnp.asarray(v) for k, v in s.params.items()}
-    loss = lambda form: (lambda pp: jnp.sum(jnp.sin(fast.dynamics(s, q[:3], qd[:3], params=pp, form=form)[1])))  # noqa: E731
+    loss = lambda form: lambda pp: jnp.sum(jnp.sin(fast.dynamics(s, q[:3], qd[:3], params=pp, form=form)[1]))  # noqa: E731
     g = jax.grad(loss("trigonometric"))(p) if s.name == "phantom" else None
     for dp in _directions(p, 8):
         ref = jax.jvp(loss("engine"), (p,), (dp,))[1]
@@ -122,8 +123,12 @@ def test_phantom_plan_matches_the_printed_structure():
 def _cart_pole(q, qd, p):
     x, th = q
     xd, thd = qd
-    T = 0.5 * (p["mc"] + p["mp"]) * xd ** 2 + p["mp"] * p["l"] * xd * thd * jnp.cos(th) + 0.5 * p["mp"] * p["l"] ** 2 * thd ** 2
-    V = p["mp"] * p["g"] * p["l"] * jnp.cos(th) + 0.5 * p["k"] * x ** 2
+    T = (
+        0.5 * (p["mc"] + p["mp"]) * xd**2
+        + p["mp"] * p["l"] * xd * thd * jnp.cos(th)
+        + 0.5 * p["mp"] * p["l"] ** 2 * thd**2
+    )
+    V = p["mp"] * p["g"] * p["l"] * jnp.cos(th) + 0.5 * p["k"] * x**2
     return T - V
 
 
@@ -197,8 +202,12 @@ def test_float32_inputs(form):
 def test_refused_where_it_does_not_apply():
     # a continuum robot: M is not a trigonometric polynomial of its curvature coordinates
     with pytest.raises(errors.InputError, match="does not apply to 'continuum'.*linearized"):
-        fast.dynamics(systems.load("continuum"), np.zeros(systems.load("continuum").n_dof),
-                      np.zeros(systems.load("continuum").n_dof), form="trigonometric")
+        fast.dynamics(
+            systems.load("continuum"),
+            np.zeros(systems.load("continuum").n_dof),
+            np.zeros(systems.load("continuum").n_dof),
+            form="trigonometric",
+        )
     # a gyroscopic (velocity-linear) term: L is not ½ q̇ᵀMq̇ − V
     gyro = System("gyroscopic", ("a", "b"), lambda q, qd, p: 0.5 * qd @ qd + p["c"] * qd[0] * q[1], {"c": 0.5})
     with pytest.raises(errors.InputError, match="natural Lagrangian"):
@@ -224,7 +233,9 @@ def test_auto_picks_trigonometric_where_it_applies():
     assert str(auto(phantom)) == "trigonometric" and auto(phantom) == forms.get("trigonometric")
     rng = np.random.default_rng(9)
     q, qd, u = (jnp.asarray(rng.uniform(-2, 2, (B, 3))) for _ in range(3))
-    assert _rel(fast.forward_dynamics(phantom, q, qd, u), fast.forward_dynamics(phantom, q, qd, u, form="engine")) <= REL
+    assert (
+        _rel(fast.forward_dynamics(phantom, q, qd, u), fast.forward_dynamics(phantom, q, qd, u, form="engine")) <= REL
+    )
 
 
 def test_first_use_inside_a_users_jit():

@@ -28,8 +28,12 @@ def test_criteria_closed_forms(grid, a):
     h = float(grid[1] - grid[0])
     # ∫ t e^{-at} = 1/a², ∫ e^{-at} = 1/a, ∫ e^{-2at} = 1/(2a), ∫ t e^{-2at} = 1/(4a²) (tails < 1e-15);
     # the trapezoid rule adds −h²/12 f'(0) (Euler–Maclaurin, f' of the integrand; O(h⁴) left)
-    for fn, exact, fprime0 in ((T.itae, 1 / a**2, 1.0), (T.iae, 1 / a, -a), (T.ise, 1 / (2 * a), -2 * a),
-                               (T.itse, 1 / (4 * a**2), 1.0)):
+    for fn, exact, fprime0 in (
+        (T.itae, 1 / a**2, 1.0),
+        (T.iae, 1 / a, -a),
+        (T.ise, 1 / (2 * a), -2 * a),
+        (T.itse, 1 / (4 * a**2), 1.0),
+    ):
         np.testing.assert_allclose(fn(grid, e), exact - h**2 / 12 * fprime0, rtol=1e-9)
         np.testing.assert_allclose(fn(grid, e), exact, rtol=2e-6)
 
@@ -68,8 +72,11 @@ def test_parametrization_is_hurwitz_and_invertible(n):
         np.testing.assert_allclose(back, c, rtol=1e-8, atol=1e-12)
     w = 30.0
     theta = jnp.asarray(rng.normal(size=n - 1))
-    np.testing.assert_allclose(T.hurwitz_coefficients(theta, n, 1.0, w),
-                               T.hurwitz_coefficients(theta, n) * w ** np.arange(1, n + 1), rtol=1e-13)
+    np.testing.assert_allclose(
+        T.hurwitz_coefficients(theta, n, 1.0, w),
+        T.hurwitz_coefficients(theta, n) * w ** np.arange(1, n + 1),
+        rtol=1e-13,
+    )
     with pytest.raises(InputError):
         T.hurwitz_parameters([1.0, -1.0, 1.0])  # s³ + s² − s + 1 is not Hurwitz
 
@@ -78,8 +85,7 @@ def test_table_3_1_poles_match_the_printed_ones():
     """Table 3.1 as transcribed in flexpar_control vs the thesis's printed poles (eqs 3.41–3.45)."""
     from dynamo import flexpar_control as fc
 
-    printed = {4: [-0.4240 + 1.2630j, -0.6260 + 0.4141j],
-               5: [-0.3764 + 1.2920j, -0.8955 + 0j, -0.5758 + 0.5339j]}
+    printed = {4: [-0.4240 + 1.2630j, -0.6260 + 0.4141j], 5: [-0.3764 + 1.2920j, -0.8955 + 0j, -0.5758 + 0.5339j]}
     for n, table in ((4, fc.ITAE_WITHOUT_INTEGRAL), (5, fc.ITAE_WITH_INTEGRAL)):
         roots = np.roots((1.0,) + table)
         for p in printed[n]:
@@ -157,8 +163,14 @@ def test_tuner_batch_modes():
     mean = T.tune(loss, jnp.zeros(1), steps=60, optimizer=opt, data=data, batch="mean")
     np.testing.assert_allclose(mean.params, [2.0], atol=1e-6)
     np.testing.assert_allclose(mean.best_loss, 1.0, atol=1e-6)
-    worst = T.tune(loss, jnp.zeros(1), steps=300, optimizer=optax.sgd(optax.cosine_decay_schedule(0.1, 300)),
-                   data=data, batch="max")
+    worst = T.tune(
+        loss,
+        jnp.zeros(1),
+        steps=300,
+        optimizer=optax.sgd(optax.cosine_decay_schedule(0.1, 300)),
+        data=data,
+        batch="max",
+    )
     np.testing.assert_allclose(worst.params, [2.0], atol=2e-2)  # minimax point
     assert float(worst.best_loss) <= float(worst.loss[0])
     with pytest.raises(InputError):
@@ -263,6 +275,8 @@ def test_tune_configs_validate(tmp_path):
     bad.write_text('experiment = "tune_flexpar"\nconditions = ["CT-4"]\n')
     with pytest.raises(ConfigError, match="conditions"):
         prepare_config(str(bad))
-    bad.write_text('experiment = "tune_tracking"\nsystem = "phantom"\n[trajectory]\ncenter = [0.0]\namplitude = [0.1]\n')
+    bad.write_text(
+        'experiment = "tune_tracking"\nsystem = "phantom"\n[trajectory]\ncenter = [0.0]\namplitude = [0.1]\n'
+    )
     with pytest.raises(ConfigError, match="trajectory.center"):
         prepare_config(str(bad))

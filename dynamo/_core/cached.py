@@ -32,8 +32,17 @@ from dynamo._core import engine
 from dynamo._core.validation import user_stacklevel
 from dynamo.errors import InputError
 
-__all__ = ["momentum", "mass_matrix", "bias", "gravity", "mass_matrix_dot", "coriolis_matrix",
-           "inverse_dynamics", "forward_dynamics", "energy"]
+__all__ = [
+    "momentum",
+    "mass_matrix",
+    "bias",
+    "gravity",
+    "mass_matrix_dot",
+    "coriolis_matrix",
+    "inverse_dynamics",
+    "forward_dynamics",
+    "energy",
+]
 
 _WEAK: "weakref.WeakKeyDictionary[Callable, dict]" = weakref.WeakKeyDictionary()
 _STRONG: "collections.OrderedDict" = collections.OrderedDict()  # bound methods and other non-weakrefables
@@ -62,9 +71,11 @@ def _program(name: str, L: Callable, force, input_map):
         ref = None
 
     if ref is None:
+
         def run(*args):
             return fn(L, *args, **extra)
     else:
+
         def run(*args):
             target = ref()
             if target is None:
@@ -120,15 +131,22 @@ def _check_array(x, name: str):
     if kind in "iu":
         a = np.asarray(a, float)
     if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
-        warnings.warn("dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
-                      "jax.config.update('jax_enable_x64', True) first", UserWarning, stacklevel=user_stacklevel())
+        warnings.warn(
+            "dynamo: float64 input computed in float32 (jax_enable_x64 is off); for float64 run "
+            "jax.config.update('jax_enable_x64', True) first",
+            UserWarning,
+            stacklevel=user_stacklevel(),
+        )
     if a.ndim != 1:
-        raise InputError(f"{name} must have shape (n,) for one state, got shape {tuple(a.shape)}; "
-                         "batch with jax.vmap (or use a System's methods, which take (..., n))")
+        raise InputError(
+            f"{name} must have shape (n,) for one state, got shape {tuple(a.shape)}; "
+            "batch with jax.vmap (or use a System's methods, which take (..., n))"
+        )
     host = np.asarray(a)
     if not np.isfinite(host).all():
-        raise InputError(f"{name} contains a non-finite value (NaN or inf) at index "
-                         f"{int(np.argwhere(~np.isfinite(host))[0][0])}")
+        raise InputError(
+            f"{name} contains a non-finite value (NaN or inf) at index {int(np.argwhere(~np.isfinite(host))[0][0])}"
+        )
     return a
 
 
@@ -138,13 +156,17 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
     checked = [_check_array(x, label) for label, x in arrays]
     shapes = {tuple(np.shape(a)) for (label, _), a in zip(arrays, checked) if label != "u"}
     if len(shapes) > 1:
-        raise InputError(f"{name}: {', '.join(label for label, _ in arrays if label != 'u')} must have the same "
-                         f"shape (n,), got {', '.join(f'{lb} {tuple(np.shape(a))}' for (lb, _), a in zip(arrays, checked))}")
+        raise InputError(
+            f"{name}: {', '.join(label for label, _ in arrays if label != 'u')} must have the same "
+            f"shape (n,), got {', '.join(f'{lb} {tuple(np.shape(a))}' for (lb, _), a in zip(arrays, checked))}"
+        )
     if name == "forward_dynamics" and input_map is None:
         u_shape, q_shape = tuple(np.shape(checked[2])), tuple(np.shape(checked[0]))
         if u_shape != q_shape:
-            raise InputError(f"forward_dynamics: u (the generalized force, no input map given) must have shape "
-                             f"{q_shape} like q, got {u_shape}")
+            raise InputError(
+                f"forward_dynamics: u (the generalized force, no input map given) must have shape "
+                f"{q_shape} like q, got {u_shape}"
+            )
     prog = _get(name, L, force, input_map)
     concrete = not any(_is_traced(x) for x in jax.tree_util.tree_leaves((checked, params)))
     try:
@@ -154,8 +176,12 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
         raise InputError(f"{name}: L reads parameter {err}, which params lacks (has: {have or 'none'})") from None
     except jax.errors.ConcretizationTypeError:
         # L branches in Python on values: it cannot be compiled; run it op by op (slow)
-        warnings.warn(f"dynamo.{name}: L branches on values (Python if/while on arrays), so it runs op by op "
-                      "without compiling; use jnp.where for a compiled program", UserWarning, stacklevel=3)
+        warnings.warn(
+            f"dynamo.{name}: L branches on values (Python if/while on arrays), so it runs op by op "
+            "without compiling; use jnp.where for a compiled program",
+            UserWarning,
+            stacklevel=3,
+        )
         out = getattr(engine, name)(L, *checked, params, **_forces(name, force, input_map))
     except (TypeError, ValueError, IndexError) as err:
         if isinstance(err, InputError):
@@ -166,8 +192,10 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
     if concrete:
         host = np.asarray(out)
         if not np.isfinite(host).all():
-            raise InputError(f"{name}: the result is not finite at this finite state: M(q) is singular or not "
-                             "positive definite there (zero masses or inertias?), or L overflows")
+            raise InputError(
+                f"{name}: the result is not finite at this finite state: M(q) is singular or not "
+                "positive definite there (zero masses or inertias?), or L overflows"
+            )
     return out
 
 
@@ -206,11 +234,11 @@ def inverse_dynamics(L: Callable, q, qd, qdd, params: Any, force: Optional[Calla
     return _call("inverse_dynamics", L, (("q", q), ("qd", qd), ("qdd", qdd)), params, force=force)
 
 
-def forward_dynamics(L: Callable, q, qd, u, params: Any, force: Optional[Callable] = None,
-                     input_map: Optional[Callable] = None):
+def forward_dynamics(
+    L: Callable, q, qd, u, params: Any, force: Optional[Callable] = None, input_map: Optional[Callable] = None
+):
     """``q̈ = M⁻¹ (B u + force − b)`` ``(n,)``; ``u (m,)`` (τ itself without an input map)."""
-    return _call("forward_dynamics", L, (("q", q), ("qd", qd), ("u", u)), params, force=force,
-                 input_map=input_map)
+    return _call("forward_dynamics", L, (("q", q), ("qd", qd), ("u", u)), params, force=force, input_map=input_map)
 
 
 def energy(L: Callable, q, qd, params: Any):
@@ -218,8 +246,19 @@ def energy(L: Callable, q, qd, params: Any):
     return _call("energy", L, (("q", q), ("qd", qd)), params)
 
 
-for _f in (momentum, mass_matrix, bias, gravity, mass_matrix_dot, coriolis_matrix, inverse_dynamics,
-           forward_dynamics, energy):
-    _f.__doc__ += ("\n\n    Checked, then one compiled program per Lagrangian (cached; see "
-                   ":mod:`dynamo._core.cached`). Works inside ``jit``, ``vmap``, ``grad``, ``jvp``.")
+for _f in (
+    momentum,
+    mass_matrix,
+    bias,
+    gravity,
+    mass_matrix_dot,
+    coriolis_matrix,
+    inverse_dynamics,
+    forward_dynamics,
+    energy,
+):
+    _f.__doc__ += (
+        "\n\n    Checked, then one compiled program per Lagrangian (cached; see "
+        ":mod:`dynamo._core.cached`). Works inside ``jit``, ``vmap``, ``grad``, ``jvp``."
+    )
 del _f

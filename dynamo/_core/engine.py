@@ -51,14 +51,9 @@ __all__ = [
 def check_state(q: Array, qd: Array) -> None:
     # Shapes are static under jit/vmap, so this runs at trace time and costs nothing.
     if jnp.ndim(q) != 1:
-        raise ValueError(
-            f"q must have shape (n,) for one state, got shape {jnp.shape(q)}; "
-            "batch with jax.vmap"
-        )
+        raise ValueError(f"q must have shape (n,) for one state, got shape {jnp.shape(q)}; batch with jax.vmap")
     if jnp.shape(qd) != jnp.shape(q):
-        raise ValueError(
-            f"qd must have the shape of q {jnp.shape(q)}, got shape {jnp.shape(qd)}"
-        )
+        raise ValueError(f"qd must have the shape of q {jnp.shape(q)}, got shape {jnp.shape(qd)}")
 
 
 def momentum(L: Lagrangian, q: Array, qd: Array, params: Any) -> Array:
@@ -144,9 +139,7 @@ def generalized_force(
     """
     if input_map is None:
         if jnp.shape(u) != jnp.shape(q):
-            raise ValueError(
-                f"u (the generalized force) must have shape {jnp.shape(q)}, got {jnp.shape(u)}"
-            )
+            raise ValueError(f"u (the generalized force) must have shape {jnp.shape(q)}, got {jnp.shape(u)}")
         total = u
     else:
         B = input_map(q, params)

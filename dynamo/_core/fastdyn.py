@@ -37,9 +37,23 @@ from dynamo._core import engine
 
 Array = jax.Array
 
-__all__ = ["angular_velocities", "articulated_body_forward_dynamics", "cholesky_solve", "UNROLL_MAX",
-           "inverse_dynamics_tree", "lagrangian_dynamics", "mass_matrix_tree", "matmul_trailing", "matvec_trailing", "rigid_body_dynamics",
-           "rigid_body_mass_matrix", "solve", "spatial_inertias", "spatial_inertias_com", "tail"]
+__all__ = [
+    "angular_velocities",
+    "articulated_body_forward_dynamics",
+    "cholesky_solve",
+    "UNROLL_MAX",
+    "inverse_dynamics_tree",
+    "lagrangian_dynamics",
+    "mass_matrix_tree",
+    "matmul_trailing",
+    "matvec_trailing",
+    "rigid_body_dynamics",
+    "rigid_body_mass_matrix",
+    "solve",
+    "spatial_inertias",
+    "spatial_inertias_com",
+    "tail",
+]
 
 #: Largest n for which :func:`solve` unrolls the Cholesky factorization.
 UNROLL_MAX = 12
@@ -134,6 +148,7 @@ def _skew_vee(R: Array, Rdd: Array) -> Array:
 # batch-last stack these are elementwise products and short reductions XLA fuses.
 # ---------------------------------------------------------------------------
 
+
 def tail(c: Array, nb: int) -> Array:
     """``c`` with ``nb`` trailing singleton axes, to broadcast against a trailing batch."""
     return jnp.reshape(c, jnp.shape(c) + (1,) * nb)
@@ -205,8 +220,7 @@ def rigid_body_mass_matrix(frames: Callable, q: Array, mass: Array, com: Array, 
     return _mass_from_jacobians(Jc, Jw, mass, inertia, nb)
 
 
-def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com: Array,
-                        inertia: Array, gravity: Array):
+def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com: Array, inertia: Array, gravity: Array):
     """``(M (n, n, *b), bias (n, *b))`` of a chain of rigid bodies (module docstring).
 
     Args as :func:`rigid_body_mass_matrix`; ``qd`` has the shape of ``q``; ``gravity (3,)``
@@ -232,6 +246,7 @@ def rigid_body_dynamics(frames: Callable, q: Array, qd: Array, mass: Array, com:
 # ---------------------------------------------------------------------------
 # Rigid-body-tree algorithms (Featherstone 2008: ABA, RNEA, CRBA), unrolled over the bodies
 # ---------------------------------------------------------------------------
+
 
 def _spatial_inertia(m: Array, c: Array, I_c: Array) -> Array:
     """6×6 spatial inertia at the body origin (motion ``(ω, v)`` → momentum ``(n, h)``):
@@ -282,9 +297,17 @@ def _parents(parent, n):
     return tuple(range(-1, n - 1)) if parent is None else tuple(int(p) for p in parent)
 
 
-def articulated_body_forward_dynamics(joint_transform: Callable, S: Array, q: Array, qd: Array,
-                                      tau: Array, inertia6: Array, gravity: Array, parent=None,
-                                      armature: Optional[Array] = None) -> Array:
+def articulated_body_forward_dynamics(
+    joint_transform: Callable,
+    S: Array,
+    q: Array,
+    qd: Array,
+    tau: Array,
+    inertia6: Array,
+    gravity: Array,
+    parent=None,
+    armature: Optional[Array] = None,
+) -> Array:
     """``q̈ = M⁻¹ (τ − C q̇ − G)`` of a kinematic tree of 1-DOF joints by the articulated-body
     algorithm (Featherstone 2008, Table 7.1): O(n), no mass matrix, no factorization, no
     derivatives.
@@ -347,9 +370,17 @@ def articulated_body_forward_dynamics(joint_transform: Callable, S: Array, q: Ar
     return jnp.stack(qdd)
 
 
-def inverse_dynamics_tree(joint_transform: Callable, S: Array, q: Array, qd: Array, qdd: Array,
-                          inertia6: Array, gravity: Array, parent=None,
-                          armature: Optional[Array] = None) -> Array:
+def inverse_dynamics_tree(
+    joint_transform: Callable,
+    S: Array,
+    q: Array,
+    qd: Array,
+    qdd: Array,
+    inertia6: Array,
+    gravity: Array,
+    parent=None,
+    armature: Optional[Array] = None,
+) -> Array:
     """``τ = M q̈ + C q̇ + G`` of a kinematic tree by recursive Newton–Euler (Featherstone
     2008, Table 5.1), unrolled over the bodies, trailing batch axes as in
     :func:`articulated_body_forward_dynamics` (same arguments; ``qdd (n, *b)``). With
@@ -366,8 +397,7 @@ def inverse_dynamics_tree(joint_transform: Callable, S: Array, q: Array, qd: Arr
         vj = s_col[i] * qd[i][None]
         p = parent[i]
         v[i] = vj if p < 0 else matvec_trailing(X[i], v[p]) + vj
-        a[i] = (matvec_trailing(X[i], a_base if p < 0 else a[p]) + s_col[i] * qdd[i][None]
-                + _cross_motion(v[i], vj))
+        a[i] = matvec_trailing(X[i], a_base if p < 0 else a[p]) + s_col[i] * qdd[i][None] + _cross_motion(v[i], vj)
         I_i = tail(inertia6[i].astype(q.dtype), nb)
         f[i] = matvec_trailing(I_i, a[i]) + _cross_force(v[i], matvec_trailing(I_i, v[i]))
     tau = [None] * n
@@ -380,8 +410,9 @@ def inverse_dynamics_tree(joint_transform: Callable, S: Array, q: Array, qd: Arr
     return jnp.stack(tau)
 
 
-def mass_matrix_tree(joint_transform: Callable, S: Array, q: Array, inertia6: Array, parent=None,
-                     armature: Optional[Array] = None) -> Array:
+def mass_matrix_tree(
+    joint_transform: Callable, S: Array, q: Array, inertia6: Array, parent=None, armature: Optional[Array] = None
+) -> Array:
     """M ``(n, n, *b)`` of a kinematic tree by the composite-rigid-body algorithm
     (Featherstone 2008, Table 6.2): entries of bodies on different branches are zero and
     never computed. Arguments as :func:`articulated_body_forward_dynamics`."""
@@ -415,9 +446,15 @@ def forward_dynamics(M: Array, b: Array, Q: Array) -> Array:
     return solve(M, Q - b)
 
 
-def lagrangian_forward_dynamics(L: Callable, q: Array, qd: Array, u: Array, params: Any,
-                                force: Optional[Callable] = None,
-                                input_map: Optional[Callable] = None) -> Array:
+def lagrangian_forward_dynamics(
+    L: Callable,
+    q: Array,
+    qd: Array,
+    u: Array,
+    params: Any,
+    force: Optional[Callable] = None,
+    input_map: Optional[Callable] = None,
+) -> Array:
     """:func:`dynamo._core.engine.forward_dynamics` by :func:`lagrangian_dynamics` and
     :func:`solve` (one state)."""
     M, b = lagrangian_dynamics(L, q, qd, params)

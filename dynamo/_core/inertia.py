@@ -65,9 +65,7 @@ def pseudo_inertia_to_log_cholesky(P: Array) -> Array:
     flip = jnp.eye(4, dtype=P.dtype)[::-1]
     L = jnp.linalg.cholesky(flip @ P @ flip)
     U = flip @ L @ flip
-    return jnp.concatenate(
-        [jnp.log(jnp.diag(U)), jnp.stack([U[0, 1], U[0, 2], U[1, 2], U[0, 3], U[1, 3], U[2, 3]])]
-    )
+    return jnp.concatenate([jnp.log(jnp.diag(U)), jnp.stack([U[0, 1], U[0, 2], U[1, 2], U[0, 3], U[1, 3], U[2, 3]])])
 
 
 def diagonal_body(theta: Array, com: Array):

@@ -16,19 +16,26 @@ __all__ = ["TABLEAUS", "explicit_rk_step", "rk4_step", "etdrk4_coefficients", "e
 # Butcher tableaus (A, b, c) of the explicit Runge–Kutta methods offered by `simulate`.
 TABLEAUS = {
     # classical fourth-order Runge–Kutta
-    "rk4": (((0, 0, 0, 0), (0.5, 0, 0, 0), (0, 0.5, 0, 0), (0, 0, 1, 0)),
-            (1 / 6, 1 / 3, 1 / 3, 1 / 6), (0, 0.5, 0.5, 1)),
+    "rk4": (
+        ((0, 0, 0, 0), (0.5, 0, 0, 0), (0, 0.5, 0, 0), (0, 0, 1, 0)),
+        (1 / 6, 1 / 3, 1 / 3, 1 / 6),
+        (0, 0.5, 0.5, 1),
+    ),
     # Kutta's 3/8 rule: a different fourth-order method (used to generate data that the
     # estimators do not share an integrator with)
-    "rk38": (((0, 0, 0, 0), (1 / 3, 0, 0, 0), (-1 / 3, 1, 0, 0), (1, -1, 1, 0)),
-             (1 / 8, 3 / 8, 3 / 8, 1 / 8), (0, 1 / 3, 2 / 3, 1)),
+    "rk38": (
+        ((0, 0, 0, 0), (1 / 3, 0, 0, 0), (-1 / 3, 1, 0, 0), (1, -1, 1, 0)),
+        (1 / 8, 3 / 8, 3 / 8, 1 / 8),
+        (0, 1 / 3, 2 / 3, 1),
+    ),
     # explicit midpoint (second order)
     "midpoint": (((0, 0), (0.5, 0)), (0, 1), (0, 0.5)),
 }
 
 
-def explicit_rk_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt: Array,
-                     method: str = "rk4", unroll: bool = False) -> Array:
+def explicit_rk_step(
+    f: Callable[[Array, Array], Array], t: Array, x: Array, dt: Array, method: str = "rk4", unroll: bool = False
+) -> Array:
     """One step of an explicit Runge–Kutta method (``TABLEAUS``) for ``ẋ = f(t, x)``.
 
     The stages run as a ``lax.scan`` so that ``f`` is compiled once, not once per stage
@@ -41,8 +48,10 @@ def explicit_rk_step(f: Callable[[Array, Array], Array], t: Array, x: Array, dt:
     if unroll:
         ks = []
         for i in range(stages):
-            incr = sum((float(TABLEAUS[method][0][i][j]) * ks[j] for j in range(i)
-                        if TABLEAUS[method][0][i][j]), jnp.zeros_like(x))
+            incr = sum(
+                (float(TABLEAUS[method][0][i][j]) * ks[j] for j in range(i) if TABLEAUS[method][0][i][j]),
+                jnp.zeros_like(x),
+            )
             ks.append(f(t + c[i] * dt, x + dt * incr))
         return x + dt * sum(float(bj) * k for bj, k in zip(TABLEAUS[method][1], ks))
 
@@ -73,7 +82,7 @@ def etdrk4_coefficients(L, h):
         Z, I = jnp.zeros_like(A), jnp.eye(n, dtype=A.dtype)
         big = jnp.block([[A, I, Z, Z], [Z, Z, I, Z], [Z, Z, Z, I], [Z, Z, Z, Z]])
         top = jax.scipy.linalg.expm(big)[:n]
-        return top[:, :n], top[:, n:2 * n], top[:, 2 * n:3 * n], top[:, 3 * n:]
+        return top[:, :n], top[:, n : 2 * n], top[:, 2 * n : 3 * n], top[:, 3 * n :]
 
     E2, p1h, _, _ = phis(0.5 * h * L)
     E, p1, p2, p3 = phis(h * L)

@@ -48,9 +48,7 @@ def hat(w: Array) -> Array:
     """so(3) hat: ``(3,)`` → skew-symmetric ``(3, 3)`` with ``hat(w) @ x = w × x``."""
     w = jnp.asarray(w)
     z = jnp.zeros((), w.dtype)
-    return jnp.array(
-        [[z, -w[2], w[1]], [w[2], z, -w[0]], [-w[1], w[0], z]], dtype=w.dtype
-    )
+    return jnp.array([[z, -w[2], w[1]], [w[2], z, -w[0]], [-w[1], w[0], z]], dtype=w.dtype)
 
 
 def vee(W: Array) -> Array:
@@ -91,9 +89,7 @@ def _sinc_terms(theta_sq: Array):
     t = jnp.sqrt(t2)
     a = jnp.where(small, 1.0 - theta_sq / 6.0 + theta_sq**2 / 120.0, jnp.sin(t) / t)
     b = jnp.where(small, 0.5 - theta_sq / 24.0 + theta_sq**2 / 720.0, (1.0 - jnp.cos(t)) / t2)
-    c = jnp.where(
-        small, 1.0 / 6.0 - theta_sq / 120.0 + theta_sq**2 / 5040.0, (t - jnp.sin(t)) / (t2 * t)
-    )
+    c = jnp.where(small, 1.0 / 6.0 - theta_sq / 120.0 + theta_sq**2 / 5040.0, (t - jnp.sin(t)) / (t2 * t))
     return a, b, c
 
 

@@ -110,8 +110,7 @@ def _check_model(model: Mapping[str, Any]) -> None:
 def _effort(effort):
     if effort is None:
         return None
-    lo, hi = (-abs(float(effort)), abs(float(effort))) if np.ndim(effort) == 0 else (float(effort[0]),
-                                                                                  float(effort[1]))
+    lo, hi = (-abs(float(effort)), abs(float(effort))) if np.ndim(effort) == 0 else (float(effort[0]), float(effort[1]))
     return (lo, hi) if np.isfinite(lo) and np.isfinite(hi) and hi > lo else None
 
 
@@ -124,11 +123,9 @@ def mjcf_from_model(model: Mapping[str, Any]) -> str:
     for note in model.get("notes", ()):
         root.append(ET.Comment(" " + str(note).replace("--", "- -") + " "))
     ET.SubElement(root, "compiler", angle="radian", inertiafromgeom="false", autolimits="true")
-    option = ET.SubElement(root, "option", gravity=_num(model["gravity"]), timestep="0.001",
-                           integrator="RK4")
+    option = ET.SubElement(root, "option", gravity=_num(model["gravity"]), timestep="0.001", integrator="RK4")
     ET.SubElement(option, "flag", contact="disable")
-    ET.SubElement(ET.SubElement(root, "default"), "geom", contype="0", conaffinity="0",
-                  group="1", rgba="0.8 0.6 0.2 1")
+    ET.SubElement(ET.SubElement(root, "default"), "geom", contype="0", conaffinity="0", group="1", rgba="0.8 0.6 0.2 1")
     world = ET.SubElement(root, "worldbody")
     elements = {None: world}
     children = {b["name"]: [c for c in model["bodies"] if c["parent"] == b["name"]] for b in model["bodies"]}
@@ -138,11 +135,20 @@ def mjcf_from_model(model: Mapping[str, Any]) -> str:
         el = ET.SubElement(elements[b["parent"]], "body", name=b["name"], pos=_num(b["pos"]), quat=_num(quat))
         elements[b["name"]] = el
         I = _central_inertia(b)
-        ET.SubElement(el, "inertial", pos=_num(b["com"]), mass=repr(float(b["mass"])),
-                      fullinertia=_num([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]))
+        ET.SubElement(
+            el,
+            "inertial",
+            pos=_num(b["com"]),
+            mass=repr(float(b["mass"])),
+            fullinertia=_num([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]),
+        )
         for j in _joints(b):
-            attrs = {"name": j["name"], "type": j["type"], "axis": _num(j["axis"]),
-                     "pos": _num(j.get("pos", np.zeros(3)))}
+            attrs = {
+                "name": j["name"],
+                "type": j["type"],
+                "axis": _num(j["axis"]),
+                "pos": _num(j.get("pos", np.zeros(3))),
+            }
             for key in ("armature", "damping", "frictionloss"):
                 attrs[key] = repr(float(j.get(key, 0.0)))
             if j.get("range") is not None:
@@ -151,10 +157,16 @@ def mjcf_from_model(model: Mapping[str, Any]) -> str:
         # Visual only: a capsule from the frame origin to each child's origin, a sphere at the COM.
         for c in children[b["name"]]:
             if np.linalg.norm(c["pos"]) > 1e-9:
-                ET.SubElement(el, "geom", type="capsule", size=repr(_VISUAL_RADIUS),
-                              fromto=_num(np.concatenate([np.zeros(3), np.asarray(c["pos"], float)])))
-        ET.SubElement(el, "geom", type="sphere", size=repr(1.5 * _VISUAL_RADIUS), pos=_num(b["com"]),
-                      rgba="0.2 0.4 0.8 1")
+                ET.SubElement(
+                    el,
+                    "geom",
+                    type="capsule",
+                    size=repr(_VISUAL_RADIUS),
+                    fromto=_num(np.concatenate([np.zeros(3), np.asarray(c["pos"], float)])),
+                )
+        ET.SubElement(
+            el, "geom", type="sphere", size=repr(1.5 * _VISUAL_RADIUS), pos=_num(b["com"]), rgba="0.2 0.4 0.8 1"
+        )
     if model.get("equalities"):
         tendon, equality = ET.SubElement(root, "tendon"), ET.SubElement(root, "equality")
         for eq in model["equalities"]:
@@ -175,5 +187,3 @@ def mjcf_from_model(model: Mapping[str, Any]) -> str:
                 ET.SubElement(actuator, "motor", **attrs)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
-
-

@@ -49,9 +49,7 @@ def rigid_body_energies(
     (R, p), (Rdot, pdot) = jax.jvp(pose, (q,), (qd,))
     omega_body = vee(R.T @ Rdot)
     kinetic = (
-        0.5 * mass * jnp.dot(pdot, pdot)
-        + mass * jnp.dot(pdot, Rdot @ com)
-        + 0.5 * omega_body @ inertia @ omega_body
+        0.5 * mass * jnp.dot(pdot, pdot) + mass * jnp.dot(pdot, Rdot @ com) + 0.5 * omega_body @ inertia @ omega_body
     )
     potential = -mass * jnp.dot(gravity_vector, p + R @ com)
     return kinetic, potential

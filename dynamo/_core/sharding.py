@@ -96,8 +96,9 @@ def shard_batched(fn: Callable, args: Sequence[Any], batched: Sequence[bool], de
     (size,) = sizes
     n_dev = mesh.devices.size
     total = -(-size // n_dev) * n_dev
-    padded = [jax.tree_util.tree_map(lambda x: _pad_rows(jnp.asarray(x), total), a) if b else a
-              for a, b in zip(args, batched)]
+    padded = [
+        jax.tree_util.tree_map(lambda x: _pad_rows(jnp.asarray(x), total), a) if b else a for a, b in zip(args, batched)
+    ]
     out = sharded_program(fn, mesh, batched)(*padded)
     if total == size:
         return out  # stays sharded over the devices

@@ -50,11 +50,23 @@ from dynamo.errors import InputError
 
 Array = jax.Array
 
-__all__ = ["TrigPlan", "plan", "plan_key", "kept_plan", "check", "coefficients", "checked_coefficients", "dynamics", "mass_matrix", "potential", "max_grid_samples"]
+__all__ = [
+    "TrigPlan",
+    "plan",
+    "plan_key",
+    "kept_plan",
+    "check",
+    "coefficients",
+    "checked_coefficients",
+    "dynamics",
+    "mass_matrix",
+    "potential",
+    "max_grid_samples",
+]
 
 # Per-coordinate bases and the derivative of each basis function as (index, factor).
 _PERIODIC = 5  # 1, cos q, sin q, cos 2q, sin 2q
-_POLY = 3      # 1, x, x²
+_POLY = 3  # 1, x, x²
 _D_PERIODIC = {1: (2, -1.0), 2: (1, 1.0), 3: (4, -2.0), 4: (3, 2.0)}
 _D_POLY = {1: (0, 1.0), 2: (1, 2.0)}
 _POLY_NODES = np.array([-0.5, 0.0, 0.5])  # m or rad: any three distinct points interpolate exactly
@@ -91,7 +103,7 @@ class TrigPlan:
 def max_grid_samples(n: int) -> int:
     """Evaluations of L in one sampling of the grid, at most (every coordinate periodic):
     ``5**n`` configurations times ``n(n+1)/2 + 1`` rates."""
-    return _PERIODIC ** n * (n * (n + 1) // 2 + 1)
+    return _PERIODIC**n * (n * (n + 1) // 2 + 1)
 
 
 def _upper(n):
@@ -124,7 +136,7 @@ def _polarize(values, n: int, xp):
     confirms that L is natural.)
     """
     upper = _upper(n)
-    T = (values[:, 1:] - values[:, :1]) / _RATE ** 2
+    T = (values[:, 1:] - values[:, :1]) / _RATE**2
     diag = {i: T[:, e] for e, (i, j) in enumerate(upper) if i == j}
     M = [2.0 * T[:, e] if i == j else T[:, e] - diag[i] - diag[j] for e, (i, j) in enumerate(upper)]
     return xp.stack(M + [-values[:, 0]], axis=1)
@@ -140,7 +152,7 @@ def _compiled_table(L: Callable, n: int):
     """:func:`_table` jitted once per Lagrangian (kept per L, referring to it weakly) and fed
     fixed chunks of points (the last one padded), so that every use (periodicity test, grid,
     checks) reuses one compilation per dtype; the rates are always ``n(n+1)/2 + 1`` of them."""
-    size = min(_PERIODIC ** n, 1024)
+    size = min(_PERIODIC**n, 1024)
     lagrangian = weak(L)
     fn = jax.jit(lambda q, rates, params: _table(lagrangian())(q, rates, params))
 
@@ -148,9 +160,9 @@ def _compiled_table(L: Callable, n: int):
         dtype = _dtype(params)
         out = []
         for start in range(0, len(q), size):
-            chunk = q[start:start + size]
+            chunk = q[start : start + size]
             padded = np.concatenate([chunk, np.zeros((size - len(chunk), n))])
-            out.append(np.asarray(fn(jnp.asarray(padded, dtype), jnp.asarray(rates, dtype), params))[:len(chunk)])
+            out.append(np.asarray(fn(jnp.asarray(padded, dtype), jnp.asarray(rates, dtype), params))[: len(chunk)])
         return np.concatenate(out)
 
     return table
@@ -188,8 +200,16 @@ def _dtype(params):
     return jnp.result_type(*leaves) if leaves else jnp.result_type(float)  # a system may have no parameters
 
 
-def plan(L: Callable, n: int, params: Any, *, seed: int = 0, name: str = "the system",
-         cache_dir: Optional[str] = None, key: Optional[str] = None) -> TrigPlan:
+def plan(
+    L: Callable,
+    n: int,
+    params: Any,
+    *,
+    seed: int = 0,
+    name: str = "the system",
+    cache_dir: Optional[str] = None,
+    key: Optional[str] = None,
+) -> TrigPlan:
     """Find and check the trigonometric-polynomial structure of ``L`` (concrete work, once).
 
     Coordinates whose M and V are 2π-periodic get the trigonometric basis, the others the
@@ -245,8 +265,25 @@ def plan_key(L: Callable, n: int, params: Any, seed: int = 0) -> str:
         a = np.asarray(c)
         h.update(f"{a.dtype}{a.shape}".encode() + a.tobytes())
     values = sorted((k, np.asarray(v, float).tolist()) for k, v in params.items())
-    h.update(repr((_PLAN_FORMAT, jax.__version__, str(np.dtype(dtype)), n, seed, values, _PERIODIC, _POLY,
-                   _POLY_NODES.tolist(), _KEEP, _CHECK_RTOL, _CHECK_RTOL_FLOAT32, _RATE)).encode())
+    h.update(
+        repr(
+            (
+                _PLAN_FORMAT,
+                jax.__version__,
+                str(np.dtype(dtype)),
+                n,
+                seed,
+                values,
+                _PERIODIC,
+                _POLY,
+                _POLY_NODES.tolist(),
+                _KEEP,
+                _CHECK_RTOL,
+                _CHECK_RTOL_FLOAT32,
+                _RATE,
+            )
+        ).encode()
+    )
     return h.hexdigest()
 
 
@@ -274,15 +311,21 @@ def _load_plan(path: str, n: int):
         return None
     n_entries = n * (n + 1) // 2 + 1
     sizes = [_PERIODIC if p else _POLY for p in periodic]
-    if int(kept.get("n", -1)) != n or len(periodic) != n or not all(
-            0 <= e < n_entries and len(m) == n and all(0 <= i < k for i, k in zip(m, sizes)) for e, m in terms):
+    if (
+        int(kept.get("n", -1)) != n
+        or len(periodic) != n
+        or not all(0 <= e < n_entries and len(m) == n and all(0 <= i < k for i, k in zip(m, sizes)) for e, m in terms)
+    ):
         return None
     return TrigPlan(n=n, periodic=periodic, terms=terms)
 
 
 def _store_plan(path: str, kept) -> None:
-    record = ({"error": kept} if isinstance(kept, str) else
-              {"n": kept.n, "periodic": list(kept.periodic), "terms": [[e, list(m)] for e, m in kept.terms]})
+    record = (
+        {"error": kept}
+        if isinstance(kept, str)
+        else {"n": kept.n, "periodic": list(kept.periodic), "terms": [[e, list(m)] for e, m in kept.terms]}
+    )
     _write_atomically(path, lambda f: f.write(json.dumps(record).encode()))
 
 
@@ -301,8 +344,15 @@ def _write_atomically(path: str, write: Callable) -> None:
             os.remove(tmp)
 
 
-def checked_coefficients(tp: TrigPlan, L: Callable, params: Any, *, name: str = "the system",
-                         cache_dir: Optional[str] = None, key: Optional[str] = None) -> Array:
+def checked_coefficients(
+    tp: TrigPlan,
+    L: Callable,
+    params: Any,
+    *,
+    name: str = "the system",
+    cache_dir: Optional[str] = None,
+    key: Optional[str] = None,
+) -> Array:
     """:func:`coefficients` at concrete ``params``, checked there (:func:`check`), kept in
     ``cache_dir`` (if given) under the key of ``L`` at these parameters and the plan: a
     process that finds them there skips the grid's sampling and the check, and compiles
@@ -331,16 +381,20 @@ def _find_plan(L: Callable, n: int, params: Any, seed: int, name: str) -> TrigPl
     p0 = {k: np.asarray(v, dtype) for k, v in params.items()}
     nonzero = [abs(float(v)) for v in p0.values() if np.ndim(v) == 0 and float(v) != 0.0]
     typical = float(np.median(nonzero)) if nonzero else 1.0
-    p1 = {k: np.asarray(v * (1.0 + 0.2 * rng.uniform(-1, 1, np.shape(v)))
-                        + (v == 0) * 0.1 * typical * rng.uniform(-1, 1, np.shape(v)), dtype)
-          for k, v in p0.items()}
+    p1 = {
+        k: np.asarray(
+            v * (1.0 + 0.2 * rng.uniform(-1, 1, np.shape(v)))
+            + (v == 0) * 0.1 * typical * rng.uniform(-1, 1, np.shape(v)),
+            dtype,
+        )
+        for k, v in p0.items()
+    }
     sample = functools.partial(_sample, L, n)
     q_check = rng.uniform(-np.pi, np.pi, (8, n))
     shifted = np.concatenate([q_check] + [q_check + 2 * np.pi * np.eye(n)[i] for i in range(n)])
     values = sample(shifted, p1).reshape(n + 1, len(q_check), -1)
     scale = np.abs(values[0]).max()
-    periodic = tuple(bool(np.allclose(values[i + 1], values[0], rtol=1e-11, atol=1e-11 * scale))
-                     for i in range(n))
+    periodic = tuple(bool(np.allclose(values[i + 1], values[0], rtol=1e-11, atol=1e-11 * scale)) for i in range(n))
     grid, sizes, inverses = _grid(periodic)
     n_m = n * (n + 1) // 2
     keep = None
@@ -361,8 +415,9 @@ def _find_plan(L: Callable, n: int, params: Any, seed: int, name: str) -> TrigPl
     return result
 
 
-def check(tp: TrigPlan, L: Callable, params: Any, *, coef: Optional[Array] = None, rng=None,
-          name: str = "the system") -> None:
+def check(
+    tp: TrigPlan, L: Callable, params: Any, *, coef: Optional[Array] = None, rng=None, name: str = "the system"
+) -> None:
     """Raise ``InputError`` unless the interpolant (``coef``, default: fitted at ``params``)
     reproduces the sampled M and V at random configurations and ``L`` itself equals
     ``½ q̇ᵀ M q̇ − V`` at random states (angles in [−π, π], other coordinates and rates in
@@ -377,14 +432,15 @@ def check(tp: TrigPlan, L: Callable, params: Any, *, coef: Optional[Array] = Non
     dtype = _dtype(params)
     # every random configuration with every random rate
     q_all, qd_all = np.repeat(q, len(rates), axis=0), np.tile(rates, (len(q), 1))
-    M_fit, V_fit, L_fit = (np.asarray(x) for x in
-                           _evaluate(tp, coef, jnp.asarray(q_all.T, dtype), jnp.asarray(qd_all.T, dtype)))
+    M_fit, V_fit, L_fit = (
+        np.asarray(x) for x in _evaluate(tp, coef, jnp.asarray(q_all.T, dtype), jnp.asarray(qd_all.T, dtype))
+    )
     table = _compiled_table(L, n)
     sampled = _polarize(table(q, _rates(n), params), n, np)
     L_ref = table(q, rates, params).reshape(-1)
     upper = _upper(n)
-    M_got = np.stack([M_fit[i, j] for i, j in upper], 1)[::len(rates)]
-    V_fit = V_fit[::len(rates)]
+    M_got = np.stack([M_fit[i, j] for i, j in upper], 1)[:: len(rates)]
+    V_fit = V_fit[:: len(rates)]
     rtol = _CHECK_RTOL if jnp.dtype(dtype) == jnp.float64 else _CHECK_RTOL_FLOAT32
     for what, ref, got in (("M", sampled[:, :-1], M_got), ("V", sampled[:, -1], V_fit), ("L", L_ref, L_fit)):
         err = np.abs(ref - got).max() / max(np.abs(ref).max(), 1e-300)
@@ -392,7 +448,8 @@ def check(tp: TrigPlan, L: Callable, params: Any, *, coef: Optional[Array] = Non
             raise InputError(
                 f"form 'trigonometric' does not apply to {name}: its {what} is not that of a natural "
                 f"Lagrangian whose M and V are trigonometric of degree <= 2 in each angle (polynomial in "
-                f"the other coordinates): relative error {err:.1e} at random states; use form 'linearized'")
+                f"the other coordinates): relative error {err:.1e} at random states; use form 'linearized'"
+            )
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -445,6 +502,7 @@ def _traced_coefficients(L: Callable, tp: TrigPlan):
 # Evaluation: elementwise over trailing batch axes
 # ---------------------------------------------------------------------------
 
+
 class _Features:
     """Products of per-coordinate basis values, built on demand and shared (``None`` = 1)."""
 
@@ -467,7 +525,7 @@ class _Features:
             value = None
         else:
             last = nz[-1]
-            rest = self(m[:last] + (0,) + m[last + 1:])
+            rest = self(m[:last] + (0,) + m[last + 1 :])
             value = _mul(rest, self.base[last][m[last]])
         self.memo[m] = value
         return value
@@ -495,7 +553,7 @@ def _derivative(tp: TrigPlan, m: Tuple[int, ...], k: int):
     if m[k] == 0:
         return None
     j, factor = table[m[k]]
-    return m[:k] + (j,) + m[k + 1:], factor
+    return m[:k] + (j,) + m[k + 1 :], factor
 
 
 def _combine(terms, coef, features, like):
@@ -557,10 +615,10 @@ def _tie(coef, *state):
     return jax.lax.optimization_barrier((coef,) + state)
 
 
-
 # ---------------------------------------------------------------------------
 # Compact evaluation: the same sums as a few dense products over a feature vector
 # ---------------------------------------------------------------------------
+
 
 @dataclasses.dataclass(frozen=True)
 class _CompactTables:
@@ -628,7 +686,7 @@ def _compact_features(tp: TrigPlan, tables: _CompactTables, q: Array) -> Array:
             rows += [one, c, s, c * c - s * s, 2.0 * s * c]
         else:
             rows += [one, x, x * x, one, one]  # the last two are never picked
-    raw = jnp.stack(rows)                                                      # (5n, *b)
+    raw = jnp.stack(rows)  # (5n, *b)
     # Through a product with the identity, which XLA materializes: as the fused producer of
     # the gathers below, cos and sin would be recomputed for every feature (many times
     # slower: docs/performance.md#compact-features).
@@ -652,9 +710,9 @@ def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool
     (docs/performance.md#compact-program)."""
     n, tables = tp.n, _compact_tables(tp)
     padded = jnp.concatenate([coef, jnp.zeros_like(coef[:1])])
-    A, a = padded[tables.mass_terms], padded[tables.potential_terms]         # (E, F_t), (F_t,)
+    A, a = padded[tables.mass_terms], padded[tables.potential_terms]  # (E, F_t), (F_t,)
     n_coef = A.shape[1]
-    phi = _compact_features(tp, tables, q)                                    # (F + 1, *b)
+    phi = _compact_features(tp, tables, q)  # (F + 1, *b)
     dot = lambda m, x: jnp.tensordot(m, x, axes=1)  # noqa: E731
     M_up = dot(A, phi[:n_coef])
     M = jnp.stack([jnp.stack([M_up[tables.square[i, j]] for j in range(n)]) for i in range(n)])
@@ -662,12 +720,12 @@ def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool
         return M, None
     trailing = (1,) * (q.ndim - 1)
     pairs = jnp.stack([float(w) * qd[i] * qd[j] for w, (i, j) in zip(tables.pair_weight, _upper(n))])
-    weights = a.reshape((-1,) + trailing) - 0.5 * dot(A.T, pairs)            # (F_t, *b)
+    weights = a.reshape((-1,) + trailing) - 0.5 * dot(A.T, pairs)  # (F_t, *b)
     ones = jnp.ones((n_coef,), q.dtype)
     phidot, force = None, []
     for k in range(n):
         factor = jnp.asarray(tables.derivative_factor[:, k], q.dtype).reshape((-1,) + trailing)
-        d_k = factor * jnp.take(phi, tables.derivative[:, k], axis=0)           # ∂_k φ (F_t, *b)
+        d_k = factor * jnp.take(phi, tables.derivative[:, k], axis=0)  # ∂_k φ (F_t, *b)
         phidot = d_k * qd[k] if phidot is None else phidot + d_k * qd[k]
         force.append(dot(ones, weights * d_k))  # a sum over features: faster as a product
     Mdot_up = dot(A, phidot)
@@ -678,6 +736,7 @@ def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool
             b = b + Mdot_up[tables.square[i, j]] * qd[j]
         out.append(b)
     return M, jnp.stack(out)
+
 
 def mass_matrix(tp: TrigPlan, coef: Array, q: Array, compact: bool = False) -> Array:
     """M(q) ``(n, n, *b)`` from the coefficients; ``q (n, *b)``. ``compact``: see

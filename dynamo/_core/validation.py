@@ -100,17 +100,14 @@ def check_params(
     if params is None:
         params = reference
     if not isinstance(params, Mapping):
-        raise ParameterError(
-            f"params for {owner} must be a mapping of name to value, got {type(params).__name__}"
-        )
+        raise ParameterError(f"params for {owner} must be a mapping of name to value, got {type(params).__name__}")
     missing = sorted(set(reference) - set(params))
     if missing:
         raise ParameterError(f"params for {owner} miss key(s): {', '.join(missing)}")
     extra = sorted(set(params) - set(reference))
     if extra:
         raise ParameterError(
-            f"params for {owner} have unknown key(s): {', '.join(extra)}; "
-            f"known keys: {', '.join(sorted(reference))}"
+            f"params for {owner} have unknown key(s): {', '.join(extra)}; known keys: {', '.join(sorted(reference))}"
         )
     out = {}
     for key in reference:
@@ -121,9 +118,7 @@ def check_params(
         try:
             host = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as err:
-            raise ParameterError(
-                f"param {key!r} of {owner} must be a real number, got {value!r}"
-            ) from err
+            raise ParameterError(f"param {key!r} of {owner} must be a real number, got {value!r}") from err
         if not np.isfinite(host).all():
             raise ParameterError(f"param {key!r} of {owner} must be finite, got {value!r}")
         if key in positive and not (host > 0).all():

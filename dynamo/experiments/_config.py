@@ -28,8 +28,14 @@ __all__ = ["Field", "load_config", "validate", "expand_sweep", "resolve_system",
 
 REQUIRED = object()
 
-_TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "a boolean",
-               list: "a list", dict: "a table"}
+_TYPE_NAMES = {
+    int: "an integer",
+    float: "a number",
+    str: "a string",
+    bool: "a boolean",
+    list: "a list",
+    dict: "a table",
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,8 +107,7 @@ def validate(raw: Mapping[str, Any], schema: Mapping[str, Any], path: str, prefi
         value = raw[key]
         if not _type_ok(value, spec.type):
             raise ConfigError(
-                f"{path}: '{dotted}' must be {_TYPE_NAMES.get(spec.type, spec.type.__name__)}, "
-                f"got {value!r}"
+                f"{path}: '{dotted}' must be {_TYPE_NAMES.get(spec.type, spec.type.__name__)}, got {value!r}"
             )
         bad = _non_finite(value, dotted)  # TOML allows nan and inf; no dynamo setting does
         if bad is not None:
@@ -215,8 +220,13 @@ def resolve_system(value: Any, path: str, key: str = "system"):
         except UnknownSystemError as err:
             raise ConfigError(f"{where}: {err} (or 'module:attribute' of a dynamo.System)") from None
     module, _, attr = value.partition(":")
-    if not module or not attr or ":" in attr or not all(p.isidentifier() for p in module.split(".")) \
-            or not all(p.isidentifier() for p in attr.split(".")):
+    if (
+        not module
+        or not attr
+        or ":" in attr
+        or not all(p.isidentifier() for p in module.split("."))
+        or not all(p.isidentifier() for p in attr.split("."))
+    ):
         raise ConfigError(f"{where} must be 'module:attribute' (e.g. 'my_robot:pendulum'), got {value!r}")
     folder = os.path.dirname(os.path.abspath(path))
     try:
@@ -242,6 +252,8 @@ def resolve_system(value: Any, path: str, key: str = "system"):
         if not isinstance(obj, System):
             raise ConfigError(f"{where}: {value}() must return a dynamo.System, got {type(obj).__name__}")
     if not isinstance(obj, System):
-        raise ConfigError(f"{where}: {value} must be a dynamo.System or a zero-argument callable "
-                          f"returning one, got {type(obj).__name__}")
+        raise ConfigError(
+            f"{where}: {value} must be a dynamo.System or a zero-argument callable "
+            f"returning one, got {type(obj).__name__}"
+        )
     return obj

@@ -72,8 +72,9 @@ class ResultsDir:
     command-line option that sets ``replace`` (for the "already exists" message).
     """
 
-    def __init__(self, final: str, replace: bool = False, marker: str = "config.json",
-                 force_option: Optional[str] = None):
+    def __init__(
+        self, final: str, replace: bool = False, marker: str = "config.json", force_option: Optional[str] = None
+    ):
         self.final = os.path.abspath(final)
         self.replace = False  # True once an existing folder is to be swapped out on exit
         parent = os.path.dirname(self.final)
@@ -84,8 +85,9 @@ class ResultsDir:
             if os.path.islink(self.final) or not os.path.isdir(self.final):
                 raise ConfigError(f"output folder {final} exists and is not a folder; not replacing it")
             if not os.path.isfile(os.path.join(self.final, marker)):
-                raise ConfigError(f"output folder {final} is not a dynamo results folder (no {marker}); "
-                                  "not replacing it")
+                raise ConfigError(
+                    f"output folder {final} is not a dynamo results folder (no {marker}); not replacing it"
+                )
             self.replace = True
         try:
             os.makedirs(parent, exist_ok=True)
@@ -105,9 +107,7 @@ class ResultsDir:
                 f.write("this run did not finish; rerun the same command to complete it\n")
         except OSError as err:  # e.g. a read-only file system (os.access says yes to root)
             shutil.rmtree(self.staging, ignore_errors=True)
-            raise ConfigError(
-                f"output folder {os.path.dirname(self.final)} is not writable: {err.strerror}"
-            ) from None
+            raise ConfigError(f"output folder {os.path.dirname(self.final)} is not writable: {err.strerror}") from None
         return self
 
     def __exit__(self, exc_type, exc, tb):

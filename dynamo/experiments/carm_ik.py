@@ -144,8 +144,9 @@ def solve(solver, targets, q_true, cfg, params=PUBLISHED_PARAMS, dls=None, key=N
     """
     if solver == "thesis":
         res_mm = cfg["thesis"]["d1_resolution_mm"]
-        opts = dict(batch_size=cfg["thesis"]["batch_size"],
-                    d1_resolution=(res_mm / carm_ik.MM_PER_M) if res_mm > 0 else None)
+        opts = dict(
+            batch_size=cfg["thesis"]["batch_size"], d1_resolution=(res_mm / carm_ik.MM_PER_M) if res_mm > 0 else None
+        )
         # compile: the first chunk has the shape of every chunk of the timed call
         jax.block_until_ready(carm_ik.solve_batch(jnp.asarray(targets[:1024]), params, **opts))
         t0 = time.perf_counter()
@@ -158,8 +159,10 @@ def solve(solver, targets, q_true, cfg, params=PUBLISHED_PARAMS, dls=None, key=N
             "accepted_J_below_1e-5_fraction": float(np.mean(np.asarray(res.success))),
             "multiple_solutions": int(np.sum(n_sol > 1)),
             "solutions_per_target_histogram": np.bincount(n_sol, minlength=6).tolist(),
-            "best_branch_counts": {"S5!=0": int(np.sum(np.asarray(res.best_branch) == 0)),
-                                   "S5=0": int(np.sum(np.asarray(res.best_branch) == 1))},
+            "best_branch_counts": {
+                "S5!=0": int(np.sum(np.asarray(res.best_branch) == 0)),
+                "S5=0": int(np.sum(np.asarray(res.best_branch) == 1)),
+            },
             "unreachable_by_eq_3_26": int(np.sum(~np.asarray(res.reachable))),
         }
         return q, dt, extra
@@ -171,8 +174,14 @@ def solve(solver, targets, q_true, cfg, params=PUBLISHED_PARAMS, dls=None, key=N
     res = solve_fn(T, jax.random.fold_in(key, 1))
     jax.block_until_ready(res.q)
     dt = time.perf_counter() - t0
-    return np.asarray(res.q), dt, {"solver_success_flag_fraction": float(np.mean(np.asarray(res.success))),
-                                   "restarted_targets": int(np.sum(np.asarray(res.seed) < 0))}
+    return (
+        np.asarray(res.q),
+        dt,
+        {
+            "solver_success_flag_fraction": float(np.mean(np.asarray(res.success))),
+            "restarted_targets": int(np.sum(np.asarray(res.seed) < 0)),
+        },
+    )
 
 
 def error_metrics(q, targets, cfg, params=PUBLISHED_PARAMS):
@@ -189,13 +198,19 @@ def error_metrics(q, targets, cfg, params=PUBLISHED_PARAMS):
     def table_row(x):
         # J is mm-equivalent: J mm of position only = J * 1e6 nm; orientation only:
         # J = 100 Jo -> Jo = J / 100 rad (see errata: the thesis's tables use J * 100).
-        return {"J": float(x), "position_only_nm": float(x) * 1e6,
-                "orientation_only_deg": math.degrees(float(x) / 100.0)}
+        return {
+            "J": float(x),
+            "position_only_nm": float(x) * 1e6,
+            "orientation_only_deg": math.degrees(float(x) / 100.0),
+        }
 
     summary = {
         "n": int(len(J)),
-        "table": {"J_max": table_row(np.max(J)), "J_mean": table_row(np.mean(J)),
-                  "J_99.6%": table_row(np.percentile(J, 99.6))},
+        "table": {
+            "J_max": table_row(np.max(J)),
+            "J_mean": table_row(np.mean(J)),
+            "J_99.6%": table_row(np.percentile(J, 99.6)),
+        },
         "Jp_mm": {"max": float(np.max(Jp)), "mean": float(np.mean(Jp))},
         "Jo_rad": {"max": float(np.max(Jo)), "mean": float(np.mean(Jo))},
         "position_error_mm": {"max": float(np.max(dp_mm)), "mean": float(np.mean(dp_mm))},
@@ -210,12 +225,15 @@ def error_metrics(q, targets, cfg, params=PUBLISHED_PARAMS):
 def run(prepared: dict, results, progress: bool = True) -> dict:
     cfg = prepared["config"]
     data = datasets(cfg)
-    metrics = {"definition": {
-        "J": "eq 3.25: sqrt(Jp^2 + 1e4 Jo^2), Jp in mm, Jo = ZYZ-angle error in rad (eq 3.24, sign corrected)",
-        "success": f"position error < {cfg['success']['position_tol_mm']} mm and rotation angle "
-                   f"< {cfg['success']['orientation_tol_rad']} rad and inside the joint limits",
-        "time_s": "wall time of one batched call after compilation, this machine",
-    }, "results": {}}
+    metrics = {
+        "definition": {
+            "J": "eq 3.25: sqrt(Jp^2 + 1e4 Jo^2), Jp in mm, Jo = ZYZ-angle error in rad (eq 3.24, sign corrected)",
+            "success": f"position error < {cfg['success']['position_tol_mm']} mm and rotation angle "
+            f"< {cfg['success']['orientation_tol_rad']} rad and inside the joint limits",
+            "time_s": "wall time of one batched call after compilation, this machine",
+        },
+        "results": {},
+    }
     per_point = {}
     dls = make_carm_dls_solver(**cfg["dls"]) if "dls" in cfg["solvers"] else None
     for solver in cfg["solvers"]:
@@ -241,9 +259,14 @@ def _histogram(results, per_point, solvers):
     fig, axes = plt.subplots(len(solvers), 3, figsize=(11, 3.2 * len(solvers)), squeeze=False)
     for row, solver in zip(axes, solvers):
         e = per_point[(solver, "validation_points")]
-        for ax, (label, x) in zip(row, [("position error Jp [mm]", e["Jp"]),
-                                         ("orientation error 100·Jo [rad]", 100.0 * e["Jo"]),
-                                         ("total error J", e["J"])]):
+        for ax, (label, x) in zip(
+            row,
+            [
+                ("position error Jp [mm]", e["Jp"]),
+                ("orientation error 100·Jo [rad]", 100.0 * e["Jo"]),
+                ("total error J", e["J"]),
+            ],
+        ):
             ax.hist(x, bins=10, color="C0" if solver == "thesis" else "C1")
             ax.set_yscale("log")
             ax.set_xlabel(label)

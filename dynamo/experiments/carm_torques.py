@@ -116,6 +116,7 @@ def joint_trajectory(q_start, p, pd, pdd, R_target, params, newton_steps=4):
     its derivatives; the orientation is fixed at ``R_target (3, 3)``. Returns
     ``q, qd, qdd (N, 6)`` and the pose residual ``(N, 6)`` after the Newton steps.
     """
+
     def newton(q, p_k):
         for _ in range(newton_steps):
             q = q - jnp.linalg.solve(carm_kinematics.jacobian(q, params), _pose_error(q, p_k, R_target, params))
@@ -153,7 +154,9 @@ def prepare(raw: dict, path: str) -> dict:
     system = resolve_system(cfg["system"], path)
     corners = cfg["corners_mm"]
     if len(corners) < 2 or any(
-        not isinstance(c, list) or len(c) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in c)
+        not isinstance(c, list)
+        or len(c) != 3
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in c)
         for c in corners
     ):
         raise ConfigError(f"{path}: 'corners_mm' must list at least 2 points of 3 numbers (mm)")
@@ -174,8 +177,9 @@ def solve_start(p0, R, params):
     fk = functools.partial(carm_kinematics.forward_kinematics, params=params)
     target = jnp.eye(4).at[:3, :3].set(R).at[:3, 3].set(p0)[None]
     init = jnp.zeros((1, 1, 6)).at[0, 0, 0].set(p0[2])
-    res = solve_ik(fk, target, carm_kinematics.JOINT_LOWER, carm_kinematics.JOINT_UPPER,
-                   key=jax.random.PRNGKey(0), init=init)
+    res = solve_ik(
+        fk, target, carm_kinematics.JOINT_LOWER, carm_kinematics.JOINT_UPPER, key=jax.random.PRNGKey(0), init=init
+    )
     return res
 
 
@@ -208,8 +212,11 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         "n_samples": int(len(t)),
         "time_step_s": float(dt),
         "time_scaling": "quintic rest-to-rest per segment, 7 segments of equal duration",
-        "start_ik": {"q": np.asarray(start.q[0]), "position_error_m": float(start.position_error[0]),
-                     "orientation_error_rad": float(start.orientation_error[0])},
+        "start_ik": {
+            "q": np.asarray(start.q[0]),
+            "position_error_m": float(start.position_error[0]),
+            "orientation_error_rad": float(start.orientation_error[0]),
+        },
         "max_position_residual_m": float(np.abs(resid[:, :3]).max()),
         "max_orientation_residual_rad": float(np.abs(resid[:, 3:]).max()),
         "within_joint_limits": in_limits,
@@ -246,8 +253,9 @@ def _thesis_ik_check(corners, points_between, R, params, t, p, q):
 
     n_seg = len(corners) - 1
     frac = np.linspace(0.0, 1.0, points_between + 2)[:-1]
-    pts = np.asarray([corners[k] + f * (corners[k + 1] - corners[k]) for k in range(n_seg) for f in frac]
-                     + [corners[-1]])
+    pts = np.asarray(
+        [corners[k] + f * (corners[k + 1] - corners[k]) for k in range(n_seg) for f in frac] + [corners[-1]]
+    )
     T_D = np.tile(np.eye(4), (len(pts), 1, 1))
     T_D[:, :3, :3] = np.asarray(R)
     T_D[:, :3, 3] = pts
@@ -270,6 +278,7 @@ def _thesis_ik_check(corners, points_between, R, params, t, p, q):
 @jax.jit
 def refine_ik(q0, pts, R, params):
     """Newton on the pose error from ``q0 (B, 6)`` to wrist positions ``pts (B, 3)`` at orientation R."""
+
     def one(q, p_k):
         for _ in range(6):
             q = q - jnp.linalg.solve(carm_kinematics.jacobian(q, params), _pose_error(q, p_k, R, params))

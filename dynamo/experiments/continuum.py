@@ -175,15 +175,33 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     qd0 = jnp.tile(jnp.asarray(cfg["initial"]["qd"], float), (P, 1))
     pp = _policy_params(cfg)
     ro = cfg["rollout"]
-    trajs, metrics = {}, {"systems": {}, "sweep_keys": keys, "points": [dict(zip(keys, pt)) for pt in points],
-                          "energy_balance_definition": "max_t |E(t) - E(0) - W(t)| / max_t E(t), "
-                                                       "W = trapezoid of qd.tau on the saved samples"}
+    trajs, metrics = (
+        {},
+        {
+            "systems": {},
+            "sweep_keys": keys,
+            "points": [dict(zip(keys, pt)) for pt in points],
+            "energy_balance_definition": "max_t |E(t) - E(0) - W(t)| / max_t E(t), "
+            "W = trapezoid of qd.tau on the saved samples",
+        },
+    )
     for system in prepared["systems"]:
-        params = {k: jnp.asarray([float({**system.params, **pc["params"]}[k]) for pc in point_cfgs])
-                  for k in system.params}
-        traj = simulate(system, q0, qd0, dt=ro["dt"], steps=prepared["steps"], params=params,
-                        policy=input_policy, policy_params=pp, save_every=ro["save_every"],
-                        batch_params=True, progress=progress)
+        params = {
+            k: jnp.asarray([float({**system.params, **pc["params"]}[k]) for pc in point_cfgs]) for k in system.params
+        }
+        traj = simulate(
+            system,
+            q0,
+            qd0,
+            dt=ro["dt"],
+            steps=prepared["steps"],
+            params=params,
+            policy=input_policy,
+            policy_params=pp,
+            save_every=ro["save_every"],
+            batch_params=True,
+            progress=progress,
+        )
         trajs[system.name] = traj
         balance = np.asarray(_energy_balance(system, traj.q, traj.qd, traj.u, traj.t, params))
         q = np.asarray(traj.q)
@@ -194,28 +212,42 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
                 "q_change_final": (q[i, -1] - q[i, 0]).tolist(),
                 "q_min": q[i].min(0).tolist(),
                 "q_max": q[i].max(0).tolist(),
-                "energy_final": float(engine.energy(system.lagrangian, traj.q[i, -1], traj.qd[i, -1],
-                                                    {k: v[i] for k, v in params.items()})),
+                "energy_final": float(
+                    engine.energy(
+                        system.lagrangian, traj.q[i, -1], traj.qd[i, -1], {k: v[i] for k, v in params.items()}
+                    )
+                ),
                 "energy_balance_residual": float(balance[i]),
             }
             for i in range(P)
         ]
-    metrics.update({"t_final": float(trajs[prepared["systems"][0].name].t[-1]), "dt": ro["dt"],
-                    "steps": prepared["steps"], "q_names": list(prepared["systems"][0].q_names)})
+    metrics.update(
+        {
+            "t_final": float(trajs[prepared["systems"][0].name].t[-1]),
+            "dt": ro["dt"],
+            "steps": prepared["steps"],
+            "q_names": list(prepared["systems"][0].q_names),
+        }
+    )
     results.write_text("comparison.md", _table(metrics, points, keys))
     _plots(results, prepared["systems"], trajs, cfg, keys, points)
     names = [s.name for s in prepared["systems"]]
-    results.write_npz("trajectory.npz", t=trajs[names[0]].t,
-                      **{k: np.stack([np.asarray(getattr(trajs[s], k)) for s in names]) for k in ("q", "qd", "u")},
-                      systems=np.asarray(names, dtype=str))
+    results.write_npz(
+        "trajectory.npz",
+        t=trajs[names[0]].t,
+        **{k: np.stack([np.asarray(getattr(trajs[s], k)) for s in names]) for k in ("q", "qd", "u")},
+        systems=np.asarray(names, dtype=str),
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 
 
 def _table(metrics, points, keys) -> str:
     names = metrics["q_names"]
-    lines = ["| system | sweep point | " + " | ".join(f"{n}(T)" for n in names) + " | energy balance |",
-             "|---" * (len(names) + 3) + "|"]
+    lines = [
+        "| system | sweep point | " + " | ".join(f"{n}(T)" for n in names) + " | energy balance |",
+        "|---" * (len(names) + 3) + "|",
+    ]
     for sname, rows in metrics["systems"].items():
         for i, row in enumerate(rows):
             label = ", ".join(f"{k}={v:g}" for k, v in zip(keys, points[i])) or "-"
@@ -223,9 +255,14 @@ def _table(metrics, points, keys) -> str:
             lines.append(f"| {sname} | {label} | {vals} | {row['energy_balance_residual']:.1e} |")
     if len(metrics["systems"]) == 2:
         (a, ra), (b, rb) = metrics["systems"].items()
-        lines += ["", f"Final-state difference {a} − {b} (first sweep point):", "",
-                  "| " + " | ".join(names) + " |", "|---" * len(names) + "|",
-                  "| " + " | ".join(f"{x - y:.3g}" for x, y in zip(ra[0]["q_final"], rb[0]["q_final"])) + " |"]
+        lines += [
+            "",
+            f"Final-state difference {a} − {b} (first sweep point):",
+            "",
+            "| " + " | ".join(names) + " |",
+            "|---" * len(names) + "|",
+            "| " + " | ".join(f"{x - y:.3g}" for x, y in zip(ra[0]["q_final"], rb[0]["q_final"])) + " |",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -243,8 +280,14 @@ def _plots(results, sys_list, trajs, cfg, keys, points):
             traj = trajs[system.name]
             for p_i in range(len(points)):
                 label = system.name + (" " + ", ".join(f"{k}={v:g}" for k, v in zip(keys, points[p_i])) if keys else "")
-                ax.plot(np.asarray(traj.t), np.asarray(traj.q)[p_i, :, j], lw=1.2,
-                        ls=("-", "--", ":", "-.")[s_i % 4], color=f"C{p_i % 10}", label=label)
+                ax.plot(
+                    np.asarray(traj.t),
+                    np.asarray(traj.q)[p_i, :, j],
+                    lw=1.2,
+                    ls=("-", "--", ":", "-.")[s_i % 4],
+                    color=f"C{p_i % 10}",
+                    label=label,
+                )
         ax.set_ylabel(f"{names[j]} [{units[j]}]")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -278,9 +321,14 @@ def _plots(results, sys_list, trajs, cfg, keys, points):
         for c, k in enumerate(idx):
             col = cmap(c / max(len(idx) - 1, 1))
             for s in range(3):
-                seg = curves[c, s * n_per:(s + 1) * n_per]
-                ax.plot(seg[:, 0], seg[:, 1], color=col, lw=(3.0, 2.2, 1.4)[s],
-                        label=f"t = {float(traj.t[k]):.2f} s" if s == 0 else None)
+                seg = curves[c, s * n_per : (s + 1) * n_per]
+                ax.plot(
+                    seg[:, 0],
+                    seg[:, 1],
+                    color=col,
+                    lw=(3.0, 2.2, 1.4)[s],
+                    label=f"t = {float(traj.t[k]):.2f} s" if s == 0 else None,
+                )
                 ax.plot(seg[-1, 0], seg[-1, 1], "o", color=col, ms=3)
         ax.plot([0], [0], "ks", ms=6)
         ax.set_aspect("equal", adjustable="datalim")

@@ -51,8 +51,12 @@ from dynamo.errors import ConfigError
 from dynamo.experiments._config import Field, validate
 
 #: (integral action, model error, integrator preloaded)
-CONDITIONS = {"CT-1": (False, False, False), "CT-2": (False, True, False), "CT-3": (True, True, False),
-              "CT-3p": (True, True, True)}
+CONDITIONS = {
+    "CT-1": (False, False, False),
+    "CT-2": (False, True, False),
+    "CT-3": (True, True, False),
+    "CT-3p": (True, True, True),
+}
 
 SCHEMA = {
     "experiment": Field(str, doc="experiment kind", choices=("flexpar",)),
@@ -90,10 +94,14 @@ def prepare(raw: dict, path: str) -> dict:
         if not isinstance(v, (int, float)) or isinstance(v, bool):
             raise ConfigError(f"{path}: 'params.{k}' must be a number, got {v!r}")
     sw = cfg["sweep"]
-    if not sw["omega_o"] or not all(isinstance(w, (int, float)) and not isinstance(w, bool) and w > 0 for w in sw["omega_o"]):
+    if not sw["omega_o"] or not all(
+        isinstance(w, (int, float)) and not isinstance(w, bool) and w > 0 for w in sw["omega_o"]
+    ):
         raise ConfigError(f"{path}: 'sweep.omega_o' must list positive numbers, got {sw['omega_o']!r}")
     if not sw["condition"] or any(c not in CONDITIONS for c in sw["condition"]):
-        raise ConfigError(f"{path}: 'sweep.condition' entries must be among {list(CONDITIONS)}, got {sw['condition']!r}")
+        raise ConfigError(
+            f"{path}: 'sweep.condition' entries must be among {list(CONDITIONS)}, got {sw['condition']!r}"
+        )
     sim = cfg["simulation"]
     steps = round(sim["t_stop"] / sim["dt"])
     if steps % sim["save_every"]:
@@ -114,21 +122,34 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     integral = [CONDITIONS[c][0] for _, c in points]
     errors = [sim["model_error"] if CONDITIONS[c][1] else 0.0 for _, c in points]
     preload = [CONDITIONS[c][2] for _, c in points]
-    metrics = {"definitions": {
-        "steady_state_error": "x_d - x at t_stop (m, m, deg)",
-        "peak_torque_motor": "signed value of max |T_i / r_i| over the run (N m, motor side)",
-        "peak_deflection_deg": "signed value of max |theta_i - phi_i| (deg)",
-        "ct1_linear_deviation": "max_t |e(t) - e_lin(t)| with e_lin the solution of eq 3.39 from e(0) (m or rad)",
-        "constraint_drift": "max_t |phi(q)| (m)",
-        "ideal_min_margin": "smallest singularity margin (and where: condition, t in s) along x_d - e_lin, with "
-                            "e_lin the solution of eq 3.39 for the run's gains and integrator start: model-free",
-    }, "runs": []}
+    metrics = {
+        "definitions": {
+            "steady_state_error": "x_d - x at t_stop (m, m, deg)",
+            "peak_torque_motor": "signed value of max |T_i / r_i| over the run (N m, motor side)",
+            "peak_deflection_deg": "signed value of max |theta_i - phi_i| (deg)",
+            "ct1_linear_deviation": "max_t |e(t) - e_lin(t)| with e_lin the solution of eq 3.39 from e(0) (m or rad)",
+            "constraint_drift": "max_t |phi(q)| (m)",
+            "ideal_min_margin": "smallest singularity margin (and where: condition, t in s) along x_d - e_lin, with "
+            "e_lin the solution of eq 3.39 for the run's gains and integrator start: model-free",
+        },
+        "runs": [],
+    }
     saved = {k: [] for k in ("X", "error", "margin", "constraint", "halted_at")}
     for variant in cfg["variants"]:
-        res = fc.simulate_ct(omegas, integral, errors, variant=variant, t_stop=sim["t_stop"], dt=sim["dt"],
-                             save_every=sim["save_every"], params=cfg["params"] or None,
-                             baumgarte=sim["baumgarte"], singularity_threshold=sim["singularity_threshold"],
-                             on_singularity="flag", preload_integral=preload)
+        res = fc.simulate_ct(
+            omegas,
+            integral,
+            errors,
+            variant=variant,
+            t_stop=sim["t_stop"],
+            dt=sim["dt"],
+            save_every=sim["save_every"],
+            params=cfg["params"] or None,
+            baumgarte=sim["baumgarte"],
+            singularity_threshold=sim["singularity_threshold"],
+            on_singularity="flag",
+            preload_integral=preload,
+        )
         plant = fp.make_system(variant, fast=True)
         p = plant.check_params(cfg["params"] or None)
         r = np.array([p["r1"], p["r2"], p["r3"]])
@@ -141,7 +162,9 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
             T = X[:, 16:19]
             defl = (X[:, :3] - X[:, 5:8]) / fp.DEG
             run_metrics = {
-                "variant": variant, "omega_o": w, "condition": cond,
+                "variant": variant,
+                "omega_o": w,
+                "condition": cond,
                 "halted_at_step": int(res.halted_at[b]),
                 "halted_reason": None if int(res.halted_at[b]) < 0 else fc.HALT_REASONS[int(res.halted_why[b])],
                 "initial_torques": X[0, 16:19].tolist(),
@@ -159,18 +182,28 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
             ideal = fc.ideal_response_margins(t, e0, gains, p, period=fc.PERIOD, integral_init=X[0, 19:22])
             which = int(np.argmin([ideal[c].min() for c in fp.SINGULARITY_CONDITIONS]))
             k = int(np.argmin(ideal[fp.SINGULARITY_CONDITIONS[which]]))
-            run_metrics["ideal_min_margin"] = [float(ideal[fp.SINGULARITY_CONDITIONS[which]][k]),
-                                               fp.SINGULARITY_CONDITIONS[which], float(t[k])]
+            run_metrics["ideal_min_margin"] = [
+                float(ideal[fp.SINGULARITY_CONDITIONS[which]][k]),
+                fp.SINGULARITY_CONDITIONS[which],
+                float(t[k]),
+            ]
             metrics["runs"].append(run_metrics)
             _plot(results, variant, cond, w, t, err, T / r, defl)
     results.write_text("comparison.md", comparison_table(metrics["runs"], published))
     arrays = {k: np.concatenate(v) for k, v in saved.items()}
     arrays["halted_at"] = arrays["halted_at"].astype(np.int64)
     X = arrays["X"]
-    results.write_npz("trajectory.npz", t=t, q=X[..., :8], qd=X[..., 8:16], u=X[..., 16:19], **arrays,
-                      variant=np.asarray([r["variant"] for r in metrics["runs"]]),
-                      condition=np.asarray([r["condition"] for r in metrics["runs"]]),
-                      omega_o=np.asarray([r["omega_o"] for r in metrics["runs"]], float))
+    results.write_npz(
+        "trajectory.npz",
+        t=t,
+        q=X[..., :8],
+        qd=X[..., 8:16],
+        u=X[..., 16:19],
+        **arrays,
+        variant=np.asarray([r["variant"] for r in metrics["runs"]]),
+        condition=np.asarray([r["condition"] for r in metrics["runs"]]),
+        omega_o=np.asarray([r["omega_o"] for r in metrics["runs"]], float),
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 
@@ -191,36 +224,57 @@ def _signed_peak(a):
 
 def comparison_table(runs, published) -> str:
     """Markdown table: ours vs Table 5.5 and eqs 5.169–5.174, per variant."""
-    lines = ["# flexpar CT simulations vs Korkmaz (2006) Table 5.5", "",
-             "Peak motor torques T^a (N m), peak deflections (deg), steady-state errors (m, m, deg).", ""]
+    lines = [
+        "# flexpar CT simulations vs Korkmaz (2006) Table 5.5",
+        "",
+        "Peak motor torques T^a (N m), peak deflections (deg), steady-state errors (m, m, deg).",
+        "",
+    ]
     lines.append("| variant | omega_o | CT | quantity | ours | thesis |")
     lines.append("|---|---|---|---|---|---|")
     fmt = lambda v: "-" if v is None else ", ".join(f"{x:.4g}" for x in v)  # noqa: E731
     for run in runs:
         # CT-3p is our CT-3 with a preloaded integrator: compared with the thesis's CT-3 row
         ref = published.TABLE_5_5.get((run["omega_o"], run["condition"].rstrip("p")))
-        for key, label in (("peak_torque_motor", "peak T^a"), ("peak_deflection_deg", "peak deflection"),
-                           ("steady_state_error", "steady-state error")):
+        for key, label in (
+            ("peak_torque_motor", "peak T^a"),
+            ("peak_deflection_deg", "peak deflection"),
+            ("steady_state_error", "steady-state error"),
+        ):
             theirs = None if ref is None else ref[key if key != "steady_state_error" else "ss_error"]
-            lines.append(f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {label} | "
-                         f"{fmt(run[key])} | {fmt(theirs)} |")
-    lines += ["", "Run status: where a rollout stopped, and the smallest singularity margin along the *ideal*",
-              "response x_d - e_lin (e_lin: eq 3.39 for the run's gains from the initial error; model-free).", "",
-              "| variant | omega_o | CT | stopped | ideal response: min margin (condition, t) |", "|---|---|---|---|---|"]
+            lines.append(
+                f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {label} | "
+                f"{fmt(run[key])} | {fmt(theirs)} |"
+            )
+    lines += [
+        "",
+        "Run status: where a rollout stopped, and the smallest singularity margin along the *ideal*",
+        "response x_d - e_lin (e_lin: eq 3.39 for the run's gains from the initial error; model-free).",
+        "",
+        "| variant | omega_o | CT | stopped | ideal response: min margin (condition, t) |",
+        "|---|---|---|---|---|",
+    ]
     for run in runs:
         dt_note = "no" if run["halted_at_step"] < 0 else f"step {run['halted_at_step']} ({run['halted_reason']})"
         m, cond, t_min = run["ideal_min_margin"]
-        lines.append(f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {dt_note} | "
-                     f"{m:.3g} ({cond}, {t_min:.3f} s) |")
-    lines += ["", "| variant | initial torques T0 (N m) | eqs 5.169-5.171 | initial phi (rad) | eqs 5.172-5.174 |",
-              "|---|---|---|---|---|"]
+        lines.append(
+            f"| {run['variant']} | {run['omega_o']:g} | {run['condition']} | {dt_note} | "
+            f"{m:.3g} ({cond}, {t_min:.3f} s) |"
+        )
+    lines += [
+        "",
+        "| variant | initial torques T0 (N m) | eqs 5.169-5.171 | initial phi (rad) | eqs 5.172-5.174 |",
+        "|---|---|---|---|---|",
+    ]
     seen = set()
     for run in runs:
         if run["variant"] in seen:
             continue
         seen.add(run["variant"])
-        lines.append(f"| {run['variant']} | {fmt(run['initial_torques'])} | {fmt(published.INITIAL_TORQUES)} | "
-                     f"{fmt(run['initial_phi'])} | {fmt(published.INITIAL_PHI_RAD)} |")
+        lines.append(
+            f"| {run['variant']} | {fmt(run['initial_torques'])} | {fmt(published.INITIAL_TORQUES)} | "
+            f"{fmt(run['initial_phi'])} | {fmt(published.INITIAL_PHI_RAD)} |"
+        )
     return "\n".join(lines) + "\n"
 
 

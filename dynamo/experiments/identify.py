@@ -82,12 +82,21 @@ SCHEMA = {
         "kp": Field(list, doc="PD proportional gains of the data-generating loop"),
         "kd": Field(list, doc="PD derivative gains"),
         "substeps": Field(int, 4, "integration steps per sample (Kutta 3/8 rule)", positive=True),
-        "engine": Field(str, "dynamo", "simulator of the measured data: dynamo (3/8 rule) or "
-                        "mujoco (RK4 on the exported MJCF)", choices=("dynamo", "mujoco")),
-        "law": Field(str, "pd", "pd: τ_ff(reference) + diag(kp) e + diag(kd) ė (gains in N·m/rad, "
-                     "N·m·s/rad); computed_torque: τ = ID(q, q̇, q̈_ref + kp e + kd ė) at the "
-                     "measured state (gains in 1/s², 1/s; for ill-conditioned M, e.g. the "
-                     "continuum robot)", choices=("pd", "computed_torque")),
+        "engine": Field(
+            str,
+            "dynamo",
+            "simulator of the measured data: dynamo (3/8 rule) or mujoco (RK4 on the exported MJCF)",
+            choices=("dynamo", "mujoco"),
+        ),
+        "law": Field(
+            str,
+            "pd",
+            "pd: τ_ff(reference) + diag(kp) e + diag(kd) ė (gains in N·m/rad, "
+            "N·m·s/rad); computed_torque: τ = ID(q, q̇, q̈_ref + kp e + kd ė) at the "
+            "measured state (gains in 1/s², 1/s; for ill-conditioned M, e.g. the "
+            "continuum robot)",
+            choices=("pd", "computed_torque"),
+        ),
     },
     "noise": {
         "torque_levels": Field(list, doc="relative torque noise levels (σ / RMS torque)"),
@@ -96,17 +105,26 @@ SCHEMA = {
         "filter_half_window": Field(int, 20, "Savitzky–Golay half window, samples", positive=True),
         "filter_order": Field(int, 4, "Savitzky–Golay polynomial order", positive=True),
         "physical_noise": Field(float, 0.01, "torque noise level of the physically consistent fit"),
-        "per_parameter": Field(bool, False, "also report every base parameter's error, relative "
-                               "standard error and torque share"),
-        "share_threshold": Field(float, 0.01, "a base parameter is 'excited' when it carries at "
-                                 "least this fraction of some joint's RMS torque (held-out)"),
+        "per_parameter": Field(
+            bool, False, "also report every base parameter's error, relative standard error and torque share"
+        ),
+        "share_threshold": Field(
+            float,
+            0.01,
+            "a base parameter is 'excited' when it carries at "
+            "least this fraction of some joint's RMS torque (held-out)",
+        ),
     },
     "physical_fit": {
         "steps": Field(int, 3000, "optax Adam steps", positive=True),
         "learning_rate": Field(float, 0.02, "Adam step size", positive=True),
-        "decay": Field(float, 1.0, "final step size as a fraction of learning_rate (cosine decay; "
-                       "1 = constant, whose Adam jitter of ~learning_rate in θ limits the accuracy)",
-                       positive=True),
+        "decay": Field(
+            float,
+            1.0,
+            "final step size as a fraction of learning_rate (cosine decay; "
+            "1 = constant, whose Adam jitter of ~learning_rate in θ limits the accuracy)",
+            positive=True,
+        ),
         "prior_weight": Field(float, 1e-6, "weight of the relative prior on the full params"),
         "prior_scale": Field(float, 1.3, "prior = published values × this (a deliberately wrong prior)", positive=True),
     },
@@ -131,8 +149,10 @@ def prepare(raw: dict, path: str) -> dict:
     if system.identification is None:
         raise ConfigError(f"{path}: system {system.name!r} declares no identification parameters")
     if system.identification.projection is not None or system.sample_q is None:
-        raise ConfigError(f"{path}: system {system.name!r} is a closed chain or has no sampler of "
-                          "configurations; the 'identify' kind drives open chains (flexpar: 'identify_flexpar')")
+        raise ConfigError(
+            f"{path}: system {system.name!r} is a closed chain or has no sampler of "
+            "configurations; the 'identify' kind drives open chains (flexpar: 'identify_flexpar')"
+        )
     n = system.n_dof
     for key in ("q_low", "q_high"):
         v = cfg["excitation"][key]
@@ -164,10 +184,12 @@ def prepare(raw: dict, path: str) -> dict:
             raise ConfigError(f"{path}: 'tracking.engine' = 'mujoco' needs an MJCF export: {err}") from None
         joints = [b["joint"]["name"] for b in model["bodies"] if b.get("joint")]
         if model.get("equalities") or tuple(joints) != tuple(system.q_names):
-            raise ConfigError(f"{path}: 'tracking.engine' = 'mujoco' needs an MJCF export with one joint per "
-                              f"coordinate and no constraints; {system.name!r} exports {len(joints)} joints "
-                              f"({', '.join(joints)}) and {len(model.get('equalities') or ())} equality constraint(s) "
-                              "(a closed linkage)")
+            raise ConfigError(
+                f"{path}: 'tracking.engine' = 'mujoco' needs an MJCF export with one joint per "
+                f"coordinate and no constraints; {system.name!r} exports {len(joints)} joints "
+                f"({', '.join(joints)}) and {len(model.get('equalities') or ())} equality constraint(s) "
+                "(a closed linkage)"
+            )
     return {"config": cfg, "system": system}
 
 
@@ -210,8 +232,12 @@ def _excitation(system, cfg, key, base, params):
     q, _, _ = ident.fourier_trajectory(coeffs, q_mid, omega, t_grid)
     inside = bool(jnp.all(jnp.abs(q - q_mid) <= half * (1 + 1e-3)))
     after = float(cond(coeffs))
-    return coeffs, q_mid, omega, {"condition_before": before, "condition_after": after,
-                                  "inside_bounds": inside, "history": np.asarray(hist)}
+    return (
+        coeffs,
+        q_mid,
+        omega,
+        {"condition_before": before, "condition_after": after, "inside_bounds": inside, "history": np.asarray(hist)},
+    )
 
 
 def _into_box(coeffs, q_mid, half, omega, t_grid):
@@ -283,9 +309,18 @@ def _measure(system, cfg, coeffs, q_mid, omega, params):
     samples = int(round(ex["duration"] * fs))
     policy = _tracking_policy(system, tr["law"] == "computed_torque", _param_items(params))
     q0, v0, _ = ident.fourier_trajectory(coeffs, q_mid, omega, jnp.zeros(1))
-    return simulate(system, q0[0], v0[0], dt=1.0 / (fs * sub), steps=samples * sub, save_every=sub,
-                    params=params, policy=policy, method="rk38",
-                    policy_params=(coeffs, q_mid, jnp.asarray(omega, float), kp, kd))
+    return simulate(
+        system,
+        q0[0],
+        v0[0],
+        dt=1.0 / (fs * sub),
+        steps=samples * sub,
+        save_every=sub,
+        params=params,
+        policy=policy,
+        method="rk38",
+        policy_params=(coeffs, q_mid, jnp.asarray(omega, float), kp, kd),
+    )
 
 
 def _feedforward(system, q, qd, qdd, params):
@@ -347,8 +382,10 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
     mujoco.mj_fullM(m, d, M_mj)
     q0, v0 = jnp.asarray(ref_q[0]), jnp.asarray(ref_v[0])
     M_dy, b_dy = (np.asarray(x) for x in _engine_mass_and_bias(system, q0, v0, params))
-    if (np.abs(M_mj - M_dy).max() > 1e-9 * np.abs(M_dy).max()
-            or np.abs(d.qfrc_bias - b_dy).max() > 1e-9 * np.abs(b_dy).max()):
+    if (
+        np.abs(M_mj - M_dy).max() > 1e-9 * np.abs(M_dy).max()
+        or np.abs(d.qfrc_bias - b_dy).max() > 1e-9 * np.abs(b_dy).max()
+    ):
         raise DynamoError(f"MuJoCo model of {system.name} disagrees with dynamo's M or bias (gravity, joint order?)")
 
     q = np.zeros((samples + 1, n))
@@ -381,10 +418,9 @@ def _measure_mujoco(system, cfg, coeffs, q_mid, omega, params):
         raise DynamoError("the MuJoCo tracking simulation diverged; lower the PD gains or add substeps")
     info = {
         "engine": f"mujoco {mujoco.__version__}, RK4 at {h:.6g} s, torques held over each step "
-                  "(recorded: mean of the two steps meeting at the sample)",
+        "(recorded: mean of the two steps meeting at the sample)",
         "tracking_error_max": np.abs(q - ref_q[::sub]).max(axis=0).tolist(),
-        "within_joint_limits": None if limits is None else bool(
-            np.all((q >= limits[:, 0]) & (q <= limits[:, 1]))),
+        "within_joint_limits": None if limits is None else bool(np.all((q >= limits[:, 0]) & (q <= limits[:, 1]))),
     }
     dtype = jnp.result_type(float)
     traj = Trajectory(jnp.arange(samples + 1) / fs, *(jnp.asarray(x, dtype) for x in (q, qd, u)))
@@ -403,21 +439,22 @@ def _accelerations(system, q, qd, u, params):
 def _engine_mass_and_bias(system, q, qd, params):
     """The engine's ``(M (n, n), bias (n,))`` at one state (compiled: the C-arm's eager
     Hessian dispatches op by op, ~11 s against ~3 s to compile)."""
-    return (engine.mass_matrix(system.lagrangian, q, qd, params),
-            engine.bias(system.lagrangian, q, qd, params))
+    return (engine.mass_matrix(system.lagrangian, q, qd, params), engine.bias(system.lagrangian, q, qd, params))
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def _engine_accelerations(system, q, qd, u, params):
     """The engine's forward dynamics along a trajectory (compiled: eager vmap is slow)."""
-    return jax.vmap(lambda a, b, c: engine.forward_dynamics(system.lagrangian, a, b, c, params, system.force,
-                                                            system.input_map))(q, qd, u)
+    return jax.vmap(
+        lambda a, b, c: engine.forward_dynamics(system.lagrangian, a, b, c, params, system.force, system.input_map)
+    )(q, qd, u)
 
 
 # The parameters enter these compiled programs as static (name, value) pairs, not as
 # arguments: concrete parameters let the regressor take its trigonometric form with the
 # coefficients' affine map computed once (dynamo.identify.regressor), ~10x cheaper to
 # compile than the engine's Hessian. They are the plant's, fixed for a whole run.
+
 
 def _regressor(system, q, qd, qdd, params):
     """:func:`dynamo.identify.stacked_regressor`, compiled once per system, parameters and shape."""
@@ -447,13 +484,13 @@ def _row_scale(rhs_rows, terms):
 
 
 def _sweep(system, half_window, order, q, u, heldout, levels, keys, position_std, dt, params, idx, beta_true):
-    return _sweep_jit(system, half_window, order, _param_items(params), q, u, heldout, levels, keys,
-                      position_std, dt, idx, beta_true)
+    return _sweep_jit(
+        system, half_window, order, _param_items(params), q, u, heldout, levels, keys, position_std, dt, idx, beta_true
+    )
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2, 3))
-def _sweep_jit(system, half_window, order, param_items, q, u, heldout, levels, keys, position_std, dt, idx,
-               beta_true):
+def _sweep_jit(system, half_window, order, param_items, q, u, heldout, levels, keys, position_std, dt, idx, beta_true):
     """OLS and WLS base-parameter estimates for every (level, key): one vmapped batch.
 
     On the identification equations ``P Y β = P B u`` (:func:`dynamo.identify.equations`;
@@ -490,8 +527,14 @@ def _sweep_jit(system, half_window, order, param_items, q, u, heldout, levels, k
         wls = ident.least_squares(Y, tau, w)
         pred = Y_true_h @ wls.estimate
         err = jnp.where(measured_rows, pred - tau_h, 0.0)
-        return ols.estimate, ols.standard_error, wls.estimate, wls.standard_error, \
-            jnp.sqrt(jnp.sum(err**2) / jnp.sum(tau_h**2)), pred
+        return (
+            ols.estimate,
+            ols.standard_error,
+            wls.estimate,
+            wls.standard_error,
+            jnp.sqrt(jnp.sum(err**2) / jnp.sum(tau_h**2)),
+            pred,
+        )
 
     return jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))(levels, keys), share
 
@@ -568,8 +611,20 @@ def analyse(system, cfg, results, base, traj, heldout, exc, extra, k_noise, k_pr
     keys = jax.random.split(k_noise, nz["seeds"])
     dt = 1.0 / cfg["excitation"]["sample_rate"]
     (ols, ols_se, wls, wls_se, held_rmse, pred), share = _sweep(
-        system, nz["filter_half_window"], nz["filter_order"], traj.q, traj.u, heldout, levels, keys,
-        jnp.asarray(nz["position_std"]), jnp.asarray(dt), params, idx, jnp.asarray(beta_true))
+        system,
+        nz["filter_half_window"],
+        nz["filter_order"],
+        traj.q,
+        traj.u,
+        heldout,
+        levels,
+        keys,
+        jnp.asarray(nz["position_std"]),
+        jnp.asarray(dt),
+        params,
+        idx,
+        jnp.asarray(beta_true),
+    )
     share = np.asarray(share)
     zero = _zero_base(beta_true)
     ols_err, wls_err = _rel_error(ols, beta_true), _rel_error(wls, beta_true)  # (levels, seeds, r)
@@ -583,8 +638,7 @@ def analyse(system, cfg, results, base, traj, heldout, exc, extra, k_noise, k_pr
             "base_param_max_rel_error_worst_seed": float(np.nanmax(wls_err[i])),
             "ols_base_param_max_rel_error": float(np.nanmax(ols_err[i], -1).mean()),
             "heldout_torque_rel_rmse": float(np.asarray(held_rmse[i]).mean()),
-            "excited_base_param_max_rel_error": float(wls_err[i][:, excited].max(-1).mean())
-            if excited.any() else None,
+            "excited_base_param_max_rel_error": float(wls_err[i][:, excited].max(-1).mean()) if excited.any() else None,
         }
         if zero.any():
             entry["zero_base_param_max_abs_error"] = float(wls_abs[i][:, zero].max(-1).mean())
@@ -631,8 +685,17 @@ def analyse(system, cfg, results, base, traj, heldout, exc, extra, k_noise, k_pr
     if nz["per_parameter"]:
         metrics["base_param_detail"] = _per_parameter(base, beta_true, share, levels, wls, wls_se, wls_err)
     _plots(results, system, base, beta_true, wls, levels, wls_err, heldout, pred, sweep)
-    results.write_npz("trajectory.npz", t=traj.t, q=traj.q, qd=traj.qd, u=traj.u, heldout_q=heldout[0],
-                      heldout_qd=heldout[1], heldout_qdd=heldout[2], heldout_u=heldout[3])
+    results.write_npz(
+        "trajectory.npz",
+        t=traj.t,
+        q=traj.q,
+        qd=traj.qd,
+        u=traj.u,
+        heldout_q=heldout[0],
+        heldout_qd=heldout[1],
+        heldout_qdd=heldout[2],
+        heldout_u=heldout[3],
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 
@@ -658,14 +721,16 @@ def _per_parameter(base, beta_true, share, levels, wls, wls_se, wls_err):
     out = []
     for k, combination in enumerate(base.combinations()):
         rel_se = np.asarray(wls_se)[:, :, k].mean(-1) / np.abs(beta_true[k])
-        out.append({
-            "combination": combination,
-            "true": float(beta_true[k]),
-            "torque_share": float(share[k]),
-            "rel_error": None if zero[k] else wls_err[:, :, k].mean(-1).tolist(),
-            "rel_standard_error": None if zero[k] else rel_se.tolist(),
-            "abs_error": np.abs(np.asarray(wls)[:, :, k] - beta_true[k]).mean(-1).tolist(),
-        })
+        out.append(
+            {
+                "combination": combination,
+                "true": float(beta_true[k]),
+                "torque_share": float(share[k]),
+                "rel_error": None if zero[k] else wls_err[:, :, k].mean(-1).tolist(),
+                "rel_standard_error": None if zero[k] else rel_se.tolist(),
+                "abs_error": np.abs(np.asarray(wls)[:, :, k] - beta_true[k]).mean(-1).tolist(),
+            }
+        )
     return {"torque_levels": np.asarray(levels).tolist(), "estimator": "WLS", "parameters": out}
 
 
@@ -691,11 +756,24 @@ def _physical_fit(system, cfg, traj, params, base, beta_true, key, dt, excited):
     theta0 = spec.physical_inverse(spec.to_params(prior, params))
     import optax
 
-    lr = pf["learning_rate"] if pf["decay"] == 1.0 else optax.cosine_decay_schedule(
-        pf["learning_rate"], pf["steps"], alpha=pf["decay"])
-    fit = jax.jit(lambda th: ident.physically_consistent_fit(
-        Y, tau, lambda t: spec.physical(t, params), th, prior=prior, prior_weight=pf["prior_weight"],
-        weights=w, steps=pf["steps"], learning_rate=lr))
+    lr = (
+        pf["learning_rate"]
+        if pf["decay"] == 1.0
+        else optax.cosine_decay_schedule(pf["learning_rate"], pf["steps"], alpha=pf["decay"])
+    )
+    fit = jax.jit(
+        lambda th: ident.physically_consistent_fit(
+            Y,
+            tau,
+            lambda t: spec.physical(t, params),
+            th,
+            prior=prior,
+            prior_weight=pf["prior_weight"],
+            weights=w,
+            steps=pf["steps"],
+            learning_rate=lr,
+        )
+    )
     theta, pi, hist = fit(theta0)
     pi = np.asarray(pi)
     beta = base.project(pi)
@@ -703,13 +781,16 @@ def _physical_fit(system, cfg, traj, params, base, beta_true, key, dt, excited):
     return {
         "torque_noise": nz["physical_noise"],
         "prior": f"published values x {pf['prior_scale']}",
-        "steps": pf["steps"], "learning_rate": pf["learning_rate"], "decay": pf["decay"],
+        "steps": pf["steps"],
+        "learning_rate": pf["learning_rate"],
+        "decay": pf["decay"],
         "base_param_max_rel_error": float(np.nanmax(rel)),
         "excited_base_param_max_rel_error": float(rel[excited].max()) if excited.any() else None,
         "objective_first_last": [float(hist[0]), float(hist[-1])],
         "full_params": dict(zip(spec.names, pi.tolist())),
-        "masses_positive": bool(all(pi[i] > 0 for i, k in enumerate(spec.names)
-                                    if k.startswith("m") and "*" not in k)),  # not "m3*COM3x"
+        "masses_positive": bool(
+            all(pi[i] > 0 for i, k in enumerate(spec.names) if k.startswith("m") and "*" not in k)
+        ),  # not "m3*COM3x"
         "note": spec.note,
     }
 
@@ -738,9 +819,21 @@ def _simulation_fit(system, cfg, traj, params, base, beta_true, key, dt):
         pi = spec.physical(theta, params)
         return spec.to_params(pi, params), pi
 
-    fit = jax.jit(lambda th, v: ident.simulation_error_fit(
-        system, qw, uw, v, dt, to_params, th, steps=sf["steps"], learning_rate=sf["learning_rate"],
-        prior_params=prior, prior_weight=sf["prior_weight"]))
+    fit = jax.jit(
+        lambda th, v: ident.simulation_error_fit(
+            system,
+            qw,
+            uw,
+            v,
+            dt,
+            to_params,
+            th,
+            steps=sf["steps"],
+            learning_rate=sf["learning_rate"],
+            prior_params=prior,
+            prior_weight=sf["prior_weight"],
+        )
+    )
     theta, _, hist = fit(theta0, v0)
     beta0 = base.project(np.asarray(spec.physical(theta0, params)))
     beta = base.project(np.asarray(spec.physical(theta, params)))
@@ -748,7 +841,8 @@ def _simulation_fit(system, cfg, traj, params, base, beta_true, key, dt):
     return {
         "torque_noise": nz["physical_noise"],
         "position_noise_std": nz["position_std"],
-        "windows": W, "window_samples": T,
+        "windows": W,
+        "window_samples": T,
         "measurements": "positions only (velocities of the window starts are fitted)",
         "base_param_max_rel_error_start": err(beta0),
         "base_param_max_rel_error": err(beta),
@@ -789,8 +883,9 @@ def _plots(results, system, base, beta_true, wls, levels, wls_err, heldout, pred
 
     # the rows with a measured right side (all joints of an open chain)
     spec = system.identification
-    tau_h = np.asarray(jax.vmap(lambda a, b: ident.projected_input(system, a, b, system.check_params()))(
-        heldout[0], heldout[3]))
+    tau_h = np.asarray(
+        jax.vmap(lambda a, b: ident.projected_input(system, a, b, system.check_params()))(heldout[0], heldout[3])
+    )
     rows = [j for j in range(tau_h.shape[1]) if np.any(tau_h[:, j] != 0)]
     predicted = np.asarray(pred[i1, 0]).reshape(tau_h.shape)
     t = np.arange(tau_h.shape[0]) / 1.0

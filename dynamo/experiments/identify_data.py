@@ -33,8 +33,9 @@ SCHEMA = {
     "true_params": Field(str, "", "JSON file of true parameter values (simulated logs), optional"),
     "fit": Field(list, ["inertial", "armature", "viscous", "coulomb", "offset"], "parameter groups to fit"),
     "heldout": Field(float, 0.2, "fraction at the end of the log kept for validation"),
-    "rank_tolerance": Field(float, 1e-6, "smallest relative scaled singular value of an excited combination",
-                            positive=True),
+    "rank_tolerance": Field(
+        float, 1e-6, "smallest relative scaled singular value of an excited combination", positive=True
+    ),
     "min_speed": Field(float, 0.0, "fit only equations of joints moving at least this fast (rad/s or m/s)"),
     "seed": Field(int, 0, "PRNG seed of the random states of the structural base parameters"),
     "filter": {
@@ -54,8 +55,7 @@ SCHEMA = {
 
 
 def _path(value: str, config: str) -> str:
-    return value if not value or os.path.isabs(value) else os.path.join(os.path.dirname(os.path.abspath(config)),
-                                                                           value)
+    return value if not value or os.path.isabs(value) else os.path.join(os.path.dirname(os.path.abspath(config)), value)
 
 
 def prepare(raw: dict, path: str) -> dict:
@@ -99,13 +99,26 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     true = dict(prepared["true"]) if prepared["true"] else None
     offsets = true.pop("offsets", None) if true else None
     result = _identify_data.from_log(
-        prepared["system"], _path(cfg["data"], path), fit=prepared["fit"], filter=flt["kind"],
-        cutoff_hz=flt["cutoff_hz"] or None, filter_order=flt["order"], savgol_half_window=flt["savgol_half_window"],
-        trim=None if flt["trim"] < 0 else flt["trim"], heldout=cfg["heldout"],
-        heldout_log=_path(cfg["heldout_data"], path) or None, rank_tolerance=cfg["rank_tolerance"],
-        downsample=flt["downsample"], true_params=true, true_offsets=offsets, physical=phys["enabled"],
-        physical_steps=phys["steps"], prior_weight=phys["prior_weight"], min_speed=cfg["min_speed"],
-        seed=cfg["seed"])
+        prepared["system"],
+        _path(cfg["data"], path),
+        fit=prepared["fit"],
+        filter=flt["kind"],
+        cutoff_hz=flt["cutoff_hz"] or None,
+        filter_order=flt["order"],
+        savgol_half_window=flt["savgol_half_window"],
+        trim=None if flt["trim"] < 0 else flt["trim"],
+        heldout=cfg["heldout"],
+        heldout_log=_path(cfg["heldout_data"], path) or None,
+        rank_tolerance=cfg["rank_tolerance"],
+        downsample=flt["downsample"],
+        true_params=true,
+        true_offsets=offsets,
+        physical=phys["enabled"],
+        physical_steps=phys["steps"],
+        prior_weight=phys["prior_weight"],
+        min_speed=cfg["min_speed"],
+        seed=cfg["seed"],
+    )
     result.write_into(results)
     if progress:
         print(result.summary())

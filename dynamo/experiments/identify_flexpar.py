@@ -87,8 +87,9 @@ def prepare(raw: dict, path: str) -> dict:
     q0 = fp.forward_kinematics(center, p)
     margin = float(fp.singularity_margin(jnp.concatenate([q0, q0[:3]]), p)["min"])
     if not margin > cfg["excitation"]["min_margin"]:
-        raise ConfigError(f"{path}: 'excitation.center_deg' is too close to a singularity "
-                          f"(margin {margin:.3g} <= min_margin)")
+        raise ConfigError(
+            f"{path}: 'excitation.center_deg' is too close to a singularity (margin {margin:.3g} <= min_margin)"
+        )
     return {"config": cfg, "system": fp.SYSTEM}
 
 
@@ -191,16 +192,26 @@ def _measure(cfg, coeffs, center, omega, p):
     fs, sub = ex["sample_rate"], tr["substeps"]
     samples = int(round(ex["duration"] * fs))
     plant = fp.make_system("correct", fast=True)  # the planar form of the same L
-    q, qd, u, qdd = _rollout(plant, samples, sub, coeffs, center, jnp.asarray(omega, float),
-                             jnp.asarray(tr["kp"], float), jnp.asarray(tr["kd"], float),
-                             jnp.asarray(tr["baumgarte"], float), jnp.asarray(1.0 / (fs * sub)), p)
+    q, qd, u, qdd = _rollout(
+        plant,
+        samples,
+        sub,
+        coeffs,
+        center,
+        jnp.asarray(omega, float),
+        jnp.asarray(tr["kp"], float),
+        jnp.asarray(tr["kd"], float),
+        jnp.asarray(tr["baumgarte"], float),
+        jnp.asarray(1.0 / (fs * sub)),
+        p,
+    )
     if not bool(jnp.all(jnp.isfinite(q))):
         raise DynamoError("the flexpar tracking simulation diverged; lower the PD gains or add substeps")
     margins = jax.vmap(lambda q_: fp.singularity_margin(q_, p)["min"])(q)
     drift = jax.vmap(lambda q_: jnp.max(jnp.abs(fp.constraints(q_, p))))(q)
     info = {
         "engine": f"dynamo closed chain (Baumgarte {tr['baumgarte']:g} rad/s), 3/8 rule at "
-                  f"{1.0 / (fs * sub):.3g} s, planar L",
+        f"{1.0 / (fs * sub):.3g} s, planar L",
         "singularity_margin_min": float(margins.min()),
         "constraint_drift_max_m": float(drift.max()),
         "deflection_max_rad": np.abs(np.asarray(q[:, 5:] - q[:, :3])).max(axis=0).tolist(),
@@ -237,10 +248,15 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     Y, _ = base_kind.regression_equations(system, traj.q, traj.qd, qdd_m, traj.u, params)
     Yb = np.asarray(Y)[:, base.independent]
     s = np.linalg.svd(Yb / np.linalg.norm(Yb, axis=0), compute_uv=False)
-    exc = {"condition": float(s[0] / s[-1]), "optimized": False,
-           "reference_singularity_margin_min": [margin, held_margin]}
-    extra = {"tracking": {"measured": info, "heldout": held_info},
-             "equations": "P Y pi = P B u with P = W^T (flexpar.identification_projection): "
-                          "3 link rows (= 0) and 3 rotor rows (= u); no constraint forces"}
+    exc = {
+        "condition": float(s[0] / s[-1]),
+        "optimized": False,
+        "reference_singularity_margin_min": [margin, held_margin],
+    }
+    extra = {
+        "tracking": {"measured": info, "heldout": held_info},
+        "equations": "P Y pi = P B u with P = W^T (flexpar.identification_projection): "
+        "3 link rows (= 0) and 3 rotor rows (= u); no constraint forces",
+    }
     heldout = (held.q, held.qd, qdd_h, held.u)
     return base_kind.analyse(system, cfg, results, base, traj, heldout, exc, extra, k_noise, k_prior, say)

@@ -85,7 +85,9 @@ def _table(order):
 def _grid_steps(horizon, dt, path, key):
     steps = int(round(horizon / dt))
     if abs(steps * dt - horizon) > 1e-9 * horizon or steps < 2:
-        raise ConfigError(f"{path}: '{key}' must divide the horizon into at least 2 steps (horizon / dt = {horizon / dt:g})")
+        raise ConfigError(
+            f"{path}: '{key}' must divide the horizon into at least 2 steps (horizon / dt = {horizon / dt:g})"
+        )
     return steps
 
 
@@ -112,6 +114,7 @@ def prepare(raw: dict, path: str) -> dict:
         _grid_steps(th["horizon"], th["dt"], path, "thesis.dt")
         _grid_steps(th["horizon"], th["report_dt"], path, "thesis.report_dt")
         from dynamo import flexpar_control as fc
+
         for key in ("dt", "report_dt"):
             k = fc.PERIOD / th[key]
             if abs(k - round(k)) > 1e-6:
@@ -138,13 +141,13 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         "definitions": {
             "problem": "unit-step response of omega_o^n/(s^n + C1 s^(n-1) + ... + Cn), omega_o = 1; e = 1 - y",
             "itae": f"int_0^H t|e(t)| dt, H = {tu['horizon']:g} s, trapezoid on a {cfg['report']['dt']:g} s grid of "
-                    "exact samples (matrix exponential); the same for table and tuned coefficients",
+            "exact samples (matrix exponential); the same for table and tuned coefficients",
             "constraint": "Cn fixed to Table 3.1's value (bandwidth omega_o = 1); C1..C(n-1) free through a "
-                          "complete Hurwitz parametrization (stable at every iterate)",
+            "complete Hurwitz parametrization (stable at every iterate)",
             "tuning": f"Adam, {tu['steps']} steps, cosine-decayed learning rate {tu['learning_rate']:g}, reverse-mode "
-                      f"gradients through lax.scan, criterion on a {tu['dt']:g} s grid, surrogate eps = {tu['smooth']:g}",
+            f"gradients through lax.scan, criterion on a {tu['dt']:g} s grid, surrogate eps = {tu['smooth']:g}",
             "table_source": "Korkmaz (2006) Table 3.1 (= the classical Graham-Lathrop ITAE standard forms; "
-                            "its poles, eqs 3.41-3.45, are the roots of these polynomials to 4 digits)",
+            "its poles, eqs 3.41-3.45, are the roots of these polynomials to 4 digits)",
         },
         "orders": [],
     }
@@ -153,7 +156,12 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     steps_r = int(round(tu["horizon"] / cfg["report"]["dt"]))
 
     def report_itae(c):
-        return float(T.itae(cfg["report"]["dt"] * jnp.arange(steps_r + 1), T.step_error(jnp.asarray(c), cfg["report"]["dt"], steps_r)))
+        return float(
+            T.itae(
+                cfg["report"]["dt"] * jnp.arange(steps_r + 1),
+                T.step_error(jnp.asarray(c), cfg["report"]["dt"], steps_r),
+            )
+        )
 
     for order in cfg["orders"]:
         table = _table(order)
@@ -192,8 +200,11 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         metrics["orders"].append(entry)
         histories[order] = np.asarray(res.loss)
         tr = np.arange(steps_r + 1) * cfg["report"]["dt"]
-        responses[order] = (tr, 1 - np.asarray(T.step_error(jnp.asarray(table), cfg["report"]["dt"], steps_r)),
-                            1 - np.asarray(T.step_error(jnp.asarray(c_tuned), cfg["report"]["dt"], steps_r)))
+        responses[order] = (
+            tr,
+            1 - np.asarray(T.step_error(jnp.asarray(table), cfg["report"]["dt"], steps_r)),
+            1 - np.asarray(T.step_error(jnp.asarray(c_tuned), cfg["report"]["dt"], steps_r)),
+        )
     _plot_convergence(results, histories, {e["order"]: e["itae_table"] for e in metrics["orders"]})
     _plot_steps(results, responses)
     if cfg["thesis"]["enabled"]:
@@ -229,7 +240,7 @@ def thesis_problem(order, e0, jump, dt, steps, period):
     n = order
     x0 = np.zeros((n, 3))
     off = 1 if order == 5 else 0  # order 5: state (∫e, e, ė, ë, e⃛)
-    x0[off:off + 4] = e0
+    x0[off : off + 4] = e0
     kicks = np.zeros((steps, n, 3))
     k = int(round(period / dt))
     if 0 < k <= steps:
@@ -278,26 +289,40 @@ def _thesis(cfg, results):
             J_tab, per_tab, e_tab = report(C_tab)
             J_tun, per_tun, e_tun = report(C_tun)
             g = jax.grad(loss)(theta_table, om)
-            out.append({
-                "order": order, "omega_o": float(om), "integral_action": order == 5,
-                "coefficients_table": table.tolist(), "coefficients_tuned": c_t.tolist(),
-                "gains_table": C_tab.tolist(), "gains_tuned": C_tun.tolist(),
-                "itae_table": J_tab, "itae_tuned": J_tun,
-                "itae_per_coordinate_table": per_tab, "itae_per_coordinate_tuned": per_tun,
-                "improvement_percent": 100.0 * (1 - J_tun / J_tab),
-                "gradient_norm_at_table": float(jnp.linalg.norm(g)),
-                "table_is_optimal": bool(J_tun >= J_tab * (1 - 1e-3)),
-                "hurwitz_tuned": T.is_hurwitz(c_t),
-            })
-            curves[(order, float(om))] = (np.arange(steps_r + 1) * th["report_dt"], e_tab, e_tun,
-                                          np.asarray(res.loss[b]))
+            out.append(
+                {
+                    "order": order,
+                    "omega_o": float(om),
+                    "integral_action": order == 5,
+                    "coefficients_table": table.tolist(),
+                    "coefficients_tuned": c_t.tolist(),
+                    "gains_table": C_tab.tolist(),
+                    "gains_tuned": C_tun.tolist(),
+                    "itae_table": J_tab,
+                    "itae_tuned": J_tun,
+                    "itae_per_coordinate_table": per_tab,
+                    "itae_per_coordinate_tuned": per_tun,
+                    "improvement_percent": 100.0 * (1 - J_tun / J_tab),
+                    "gradient_norm_at_table": float(jnp.linalg.norm(g)),
+                    "table_is_optimal": bool(J_tun >= J_tab * (1 - 1e-3)),
+                    "hurwitz_tuned": T.is_hurwitz(c_t),
+                }
+            )
+            curves[(order, float(om))] = (
+                np.arange(steps_r + 1) * th["report_dt"],
+                e_tab,
+                e_tun,
+                np.asarray(res.loss[b]),
+            )
     _plot_thesis(results, curves)
-    definition = (f"eq 3.39 per task coordinate from the CT runs' initial error e(0) = x_d(0) - x(0) "
-                  f"({', '.join(f'{v:.4g}' for v in e0[0])} m, m, rad), de/dt = d2e/dt2 = 0, d3e/dt3 = d3x_d/dt3(0), "
-                  f"the desired-jerk jump at T = {fc.PERIOD} s; ITAE = int_0^{th['horizon']:g} t (sum_i w_i |e_i|) dt "
-                  f"with w = {list(th['weights'])} (1/m, 1/m, 1/rad) on a {th['report_dt']:g} s grid; one gain set "
-                  f"shared by the 3 coordinates; last coefficient fixed to omega_o^n; Adam {th['steps']} steps from "
-                  "Table 3.1, the omega_o values tuned in one vmapped run; table_is_optimal = tuning gained < 0.1 %")
+    definition = (
+        f"eq 3.39 per task coordinate from the CT runs' initial error e(0) = x_d(0) - x(0) "
+        f"({', '.join(f'{v:.4g}' for v in e0[0])} m, m, rad), de/dt = d2e/dt2 = 0, d3e/dt3 = d3x_d/dt3(0), "
+        f"the desired-jerk jump at T = {fc.PERIOD} s; ITAE = int_0^{th['horizon']:g} t (sum_i w_i |e_i|) dt "
+        f"with w = {list(th['weights'])} (1/m, 1/m, 1/rad) on a {th['report_dt']:g} s grid; one gain set "
+        f"shared by the 3 coordinates; last coefficient fixed to omega_o^n; Adam {th['steps']} steps from "
+        "Table 3.1, the omega_o values tuned in one vmapped run; table_is_optimal = tuning gained < 0.1 %"
+    )
     return out, definition
 
 

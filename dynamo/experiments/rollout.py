@@ -76,8 +76,7 @@ def prepare(raw: dict, path: str) -> dict:
     unknown = sorted(set(cfg["params"]) - set(system.params))
     if unknown:
         raise ConfigError(
-            f"{path}: unknown key 'params.{unknown[0]}' for system {system.name!r} "
-            f"(known: {', '.join(system.params)})"
+            f"{path}: unknown key 'params.{unknown[0]}' for system {system.name!r} (known: {', '.join(system.params)})"
         )
     for k, v in cfg["params"].items():
         if not isinstance(v, (int, float)) or isinstance(v, bool):
@@ -107,7 +106,7 @@ def prepare(raw: dict, path: str) -> dict:
 
     keys, points = expand_sweep(cfg, cfg["sweep"], cfg["sweep_mode"], path, sweepable)
     for i, pt in enumerate(points):  # every point's parameters (positive masses, lengths...)
-        swept = {k[len("params."):]: v for k, v in zip(keys, pt) if k.startswith("params.")}
+        swept = {k[len("params.") :]: v for k, v in zip(keys, pt) if k.startswith("params.")}
         try:
             system.check_params({**system.params, **cfg["params"], **swept})
         except ParameterError as err:
@@ -140,8 +139,17 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         for k in system.params
     }
     ro = cfg["rollout"]
-    traj = simulate(system, q0_all, qd0_all, dt=ro["dt"], steps=ro["steps"], params=params_all,
-                    save_every=ro["save_every"], batch_params=True, progress=progress)
+    traj = simulate(
+        system,
+        q0_all,
+        qd0_all,
+        dt=ro["dt"],
+        steps=ro["steps"],
+        params=params_all,
+        save_every=ro["save_every"],
+        batch_params=True,
+        progress=progress,
+    )
     drift = np.asarray(energy_drift(system, traj, params_all, batch_params=True)).reshape(P, batch, -1)
 
     metrics = {
@@ -164,9 +172,16 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     }
     _plots(results, system, traj, drift, keys, points, batch, cfg["output"]["plot_rollouts"])
     by_point = lambda a: np.asarray(a).reshape(P, batch, *np.shape(a)[1:])  # noqa: E731  (P·B, ...) -> (P, B, ...)
-    results.write_npz("trajectory.npz", t=traj.t, q=by_point(traj.q), qd=by_point(traj.qd), u=by_point(traj.u),
-                      energy_drift=drift, sweep_keys=np.asarray(keys, dtype=str),
-                      sweep_values=np.asarray(points, dtype=float).reshape(P, len(keys)))
+    results.write_npz(
+        "trajectory.npz",
+        t=traj.t,
+        q=by_point(traj.q),
+        qd=by_point(traj.qd),
+        u=by_point(traj.u),
+        energy_drift=drift,
+        sweep_keys=np.asarray(keys, dtype=str),
+        sweep_values=np.asarray(points, dtype=float).reshape(P, len(keys)),
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 

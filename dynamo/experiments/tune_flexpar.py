@@ -92,8 +92,10 @@ SCHEMA = {
 def _steps(t_stop, dt, save_every, path, key):
     steps = int(round(t_stop / dt))
     if abs(steps * dt - t_stop) > 1e-9 * t_stop or steps % save_every:
-        raise ConfigError(f"{path}: '{key}' must divide t_stop into a whole number of steps, "
-                          f"a multiple of save_every (t_stop / dt = {t_stop / dt:g})")
+        raise ConfigError(
+            f"{path}: '{key}' must divide t_stop into a whole number of steps, "
+            f"a multiple of save_every (t_stop / dt = {t_stop / dt:g})"
+        )
     return steps
 
 
@@ -131,8 +133,11 @@ def ct_error_rollouts(variant, gains, model_error, *, dt, t_stop, save_every, ba
     plant, p, X0 = _plant(variant, tuple(sorted((params or {}).items())))
     steps = int(round(t_stop / dt))
     p_models = jax.vmap(lambda e: fc.model_params(p, e))(jnp.asarray(model_error, float))
-    fn = jax.vmap(lambda g, pm: fc.closed_loop_rollout(plant, plant, steps, save_every, X0, g, p, pm, dt, baumgarte,
-                                            fc.PERIOD, threshold))
+    fn = jax.vmap(
+        lambda g, pm: fc.closed_loop_rollout(
+            plant, plant, steps, save_every, X0, g, p, pm, dt, baumgarte, fc.PERIOD, threshold
+        )
+    )
     Xs, errs, _, _, halted, _ = fn(gains, p_models)
     t = dt * save_every * jnp.arange(Xs.shape[1])
     return t, errs, Xs, halted
@@ -174,17 +179,20 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     sim, ev, tu = cfg["simulation"], cfg["evaluation"], cfg["tuning"]
     w = jnp.asarray(tu["weights"], float)
     roll = dict(baumgarte=sim["baumgarte"], threshold=sim["singularity_threshold"], t_stop=sim["t_stop"])
-    metrics = {"definitions": {
-        "itae": "int_0^t_stop t * sum_i w_i |x_d,i - x_i| dt, w = " + f"{list(tu['weights'])} (1/m, 1/m, 1/rad), "
-                "trapezoid over the saved samples",
-        "constraint": "gains C = hurwitz(theta) * omega_o^k: eq 3.39 Hurwitz at every iterate, last coefficient "
-                      "fixed to omega_o^n (n = 4 CT-1/2, n = 5 CT-3), as Table 3.1",
-        "tuning": f"Adam {tu['steps']} steps, lr {tu['learning_rate']:g} cosine-decayed to x{tu['final_fraction']:g}, "
-                  f"{tu['grad']}-mode gradients through the "
-                  f"ETDRK4 lax.scan rollout at dt = {sim['dt']:g} s, from Table 3.1",
-        "evaluation": f"before/after rollouts at dt = {ev['dt']:g} s (published step); peak_torque_motor = signed max "
-                      "|T_i/r_i| (N m); steady_state_error = x_d - x at t_stop (m, m, deg)",
-    }, "runs": []}
+    metrics = {
+        "definitions": {
+            "itae": "int_0^t_stop t * sum_i w_i |x_d,i - x_i| dt, w = " + f"{list(tu['weights'])} (1/m, 1/m, 1/rad), "
+            "trapezoid over the saved samples",
+            "constraint": "gains C = hurwitz(theta) * omega_o^k: eq 3.39 Hurwitz at every iterate, last coefficient "
+            "fixed to omega_o^n (n = 4 CT-1/2, n = 5 CT-3), as Table 3.1",
+            "tuning": f"Adam {tu['steps']} steps, lr {tu['learning_rate']:g} cosine-decayed to x{tu['final_fraction']:g}, "
+            f"{tu['grad']}-mode gradients through the "
+            f"ETDRK4 lax.scan rollout at dt = {sim['dt']:g} s, from Table 3.1",
+            "evaluation": f"before/after rollouts at dt = {ev['dt']:g} s (published step); peak_torque_motor = signed max "
+            "|T_i/r_i| (N m); steady_state_error = x_d - x at t_stop (m, m, deg)",
+        },
+        "runs": [],
+    }
     plant, p, _ = _plant(cfg["variant"], ())  # concrete, before any trace uses the cache
     r = np.array([p["r1"], p["r2"], p["r3"]])
     histories = {}
@@ -203,19 +211,31 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         def loss(theta, data, integral=integral):
             omega, me = data
             g = gains_of(theta, omega, integral)
-            t, e, _, _ = ct_error_rollouts(cfg["variant"], g[None], me[None], dt=sim["dt"],
-                                           save_every=sim["save_every"], **roll)
+            t, e, _, _ = ct_error_rollouts(
+                cfg["variant"], g[None], me[None], dt=sim["dt"], save_every=sim["save_every"], **roll
+            )
             return T.itae(t, e[0], weights=w)
 
         def cb(i, v, integral=integral):
             if progress:
-                print(f"  tune_flexpar {'CT-3' if integral else 'CT-1/2'}: step {i + 1}/{tu['steps']} "
-                      f"ITAE {np.asarray(v).round(8).tolist()}", flush=True)
+                print(
+                    f"  tune_flexpar {'CT-3' if integral else 'CT-1/2'}: step {i + 1}/{tu['steps']} "
+                    f"ITAE {np.asarray(v).round(8).tolist()}",
+                    flush=True,
+                )
 
         t0 = time.time()
         sched = optax.cosine_decay_schedule(tu["learning_rate"], tu["steps"], tu["final_fraction"])
-        res = T.tune(loss, theta0, steps=tu["steps"], optimizer=optax.adam(sched), grad=tu["grad"],
-                     data=(omegas, errs_model), batch="independent", callback=cb)
+        res = T.tune(
+            loss,
+            theta0,
+            steps=tu["steps"],
+            optimizer=optax.adam(sched),
+            grad=tu["grad"],
+            data=(omegas, errs_model),
+            batch="independent",
+            callback=cb,
+        )
         timings["tuning_s_" + ("integral" if integral else "no_integral")] = time.time() - t0
         for b, (om, c) in enumerate(group):
             tuned_gains[(om, c)] = np.asarray(gains_of(res.params[b], om, integral))
@@ -230,16 +250,24 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     t, E, X, halted = (np.asarray(a) for a in (t, E, X, halted))
     n_pts = len(points)
     for b, (om, c) in enumerate(points):
-        entry = {"omega_o": om, "condition": c, "variant": cfg["variant"],
-                 "gains_table": table_gains[(om, c)].tolist(), "gains_tuned": tuned_gains[(om, c)].tolist(),
-                 "coefficients_tuned": (tuned_gains[(om, c)][:5 if CONDITIONS[c][0] else 4]
-                                        / om ** np.arange(1, 6 if CONDITIONS[c][0] else 5)).tolist(),
-                 "itae_tuning_grid_table": float(histories[(om, c)][0]),
-                 "itae_tuning_grid_tuned": float(np.min(histories[(om, c)]))}
+        entry = {
+            "omega_o": om,
+            "condition": c,
+            "variant": cfg["variant"],
+            "gains_table": table_gains[(om, c)].tolist(),
+            "gains_tuned": tuned_gains[(om, c)].tolist(),
+            "coefficients_tuned": (
+                tuned_gains[(om, c)][: 5 if CONDITIONS[c][0] else 4] / om ** np.arange(1, 6 if CONDITIONS[c][0] else 5)
+            ).tolist(),
+            "itae_tuning_grid_table": float(histories[(om, c)][0]),
+            "itae_tuning_grid_tuned": float(np.min(histories[(om, c)])),
+        }
         for tag, k in (("table", b), ("tuned", n_pts + b)):
             err = E[k]
             entry[f"itae_{tag}"] = float(T.itae(jnp.asarray(t), jnp.asarray(err), weights=w))
-            entry[f"itae_per_coordinate_{tag}"] = [float(T.itae(jnp.asarray(t), jnp.asarray(err[:, i]))) for i in range(3)]
+            entry[f"itae_per_coordinate_{tag}"] = [
+                float(T.itae(jnp.asarray(t), jnp.asarray(err[:, i]))) for i in range(3)
+            ]
             entry[f"peak_torque_motor_{tag}"] = _signed_peak(X[k][:, 16:19] / r)
             entry[f"steady_state_error_{tag}"] = [float(err[-1, 0]), float(err[-1, 1]), float(err[-1, 2] / fp.DEG)]
             entry[f"halted_at_step_{tag}"] = int(halted[k])
@@ -250,10 +278,19 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
     metrics["timings"] = timings
     _plot_convergence(results, histories)
     X2 = X.reshape(2, n_pts, *X.shape[1:])
-    results.write_npz("trajectory.npz", t=t, q=X2[..., :8], qd=X2[..., 8:16], u=X2[..., 16:19], X=X2,
-                      error=E.reshape(2, n_pts, *E.shape[1:]), halted_at=halted.reshape(2, n_pts).astype(np.int64),
-                      gains=np.asarray(["table", "tuned"]), omega_o=np.asarray([om for om, _ in points], float),
-                      condition=np.asarray([c for _, c in points]))
+    results.write_npz(
+        "trajectory.npz",
+        t=t,
+        q=X2[..., :8],
+        qd=X2[..., 8:16],
+        u=X2[..., 16:19],
+        X=X2,
+        error=E.reshape(2, n_pts, *E.shape[1:]),
+        halted_at=halted.reshape(2, n_pts).astype(np.int64),
+        gains=np.asarray(["table", "tuned"]),
+        omega_o=np.asarray([om for om, _ in points], float),
+        condition=np.asarray([c for _, c in points]),
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 

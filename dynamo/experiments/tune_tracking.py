@@ -165,8 +165,18 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         return c[:, 1], c[:, 0]
 
     def rollout(gains, plants):
-        traj = simulate(system, q0, v0, dt=sim["dt"], steps=steps, params=plants, policy=policy,
-                        policy_params=gains, batch_params=True, check_finite=False)
+        traj = simulate(
+            system,
+            q0,
+            v0,
+            dt=sim["dt"],
+            steps=steps,
+            params=plants,
+            policy=policy,
+            policy_params=gains,
+            batch_params=True,
+            check_finite=False,
+        )
         qdes = jax.vmap(lambda t: desired(t, center, amp, period)[0])(traj.t)
         return traj.t, qdes[None] - traj.q, traj.u, traj.q, traj.qd
 
@@ -189,23 +199,30 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
             print(f"  tune_tracking {system.name}: step {i + 1}/{tu['steps']} ITAE {float(v):.6g}", flush=True)
 
     t0 = time.time()
-    res = T.tune(loss, theta_hand, steps=tu["steps"], optimizer=optax.adam(tu["learning_rate"]), data=plants,
-                 callback=cb)
+    res = T.tune(
+        loss, theta_hand, steps=tu["steps"], optimizer=optax.adam(tu["learning_rate"]), data=plants, callback=cb
+    )
     tuning_s = time.time() - t0
     g_hand, g_tuned = gains_of(theta_hand), gains_of(res.params)
-    metrics = {"definitions": {
-        "controller": "u = M_nominal(q)(qdd_d + Kd e_dot + Kp e) + b_nominal(q, qd), e = q_d - q",
-        "constraint": f"Kp = omega^2 = {omega**2:g} fixed per joint (bandwidth); Kd = softplus(theta) omega > 0 tuned",
-        "hand_picked": f"Kd = 2 zeta omega, zeta = {zeta:g} (critically damped)",
-        "itae": "int_0^t_stop t sum_j |e_j| dt (rad or m), trapezoid on the RK4 grid; mean/max over sampled plants",
-        "plants": f"masses/inertias (keys m*, I*) x (1 + U(-{mo['error']:g}, {mo['error']:g})), {mo['batch']} plants, "
-                  f"seed {cfg['seed']} (tuning) and {cfg['seed'] + 1} (held out)",
-        "tuning": f"Adam {tu['steps']} steps, lr {tu['learning_rate']:g}, reverse-mode gradients through simulate "
-                  f"(RK4 lax.scan, dt = {sim['dt']:g} s); objective = {mo['robust']} ITAE over the batch",
-    }, "system": system.name, "omega": omega, "tuning_s": tuning_s,
-        "Kp": np.asarray(g_hand[0]).tolist(), "Kd_hand": np.asarray(g_hand[1]).tolist(),
+    metrics = {
+        "definitions": {
+            "controller": "u = M_nominal(q)(qdd_d + Kd e_dot + Kp e) + b_nominal(q, qd), e = q_d - q",
+            "constraint": f"Kp = omega^2 = {omega**2:g} fixed per joint (bandwidth); Kd = softplus(theta) omega > 0 tuned",
+            "hand_picked": f"Kd = 2 zeta omega, zeta = {zeta:g} (critically damped)",
+            "itae": "int_0^t_stop t sum_j |e_j| dt (rad or m), trapezoid on the RK4 grid; mean/max over sampled plants",
+            "plants": f"masses/inertias (keys m*, I*) x (1 + U(-{mo['error']:g}, {mo['error']:g})), {mo['batch']} plants, "
+            f"seed {cfg['seed']} (tuning) and {cfg['seed'] + 1} (held out)",
+            "tuning": f"Adam {tu['steps']} steps, lr {tu['learning_rate']:g}, reverse-mode gradients through simulate "
+            f"(RK4 lax.scan, dt = {sim['dt']:g} s); objective = {mo['robust']} ITAE over the batch",
+        },
+        "system": system.name,
+        "omega": omega,
+        "tuning_s": tuning_s,
+        "Kp": np.asarray(g_hand[0]).tolist(),
+        "Kd_hand": np.asarray(g_hand[1]).tolist(),
         "Kd_tuned": np.asarray(g_tuned[1]).tolist(),
-        "damping_ratio_tuned": (np.asarray(g_tuned[1]) / (2 * omega)).tolist()}
+        "damping_ratio_tuned": (np.asarray(g_tuned[1]) / (2 * omega)).tolist(),
+    }
     curves, saved = {}, {"q": [], "qd": [], "u": [], "error": []}
     for name, batch in (("tuning_batch", plants), ("held_out", held_out)):
         row = {}
@@ -226,8 +243,13 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         metrics[name] = row
     metrics["convergence"] = np.asarray(res.loss).tolist()
     _plots(results, system.name, np.asarray(res.loss), curves)
-    results.write_npz("trajectory.npz", t=t, **{k: np.asarray(v) for k, v in saved.items()},
-                      plant_sets=np.asarray(["tuning_batch", "held_out"]), gains=np.asarray(["hand", "tuned"]))
+    results.write_npz(
+        "trajectory.npz",
+        t=t,
+        **{k: np.asarray(v) for k, v in saved.items()},
+        plant_sets=np.asarray(["tuning_batch", "held_out"]),
+        gains=np.asarray(["hand", "tuned"]),
+    )
     results.write_json("metrics.json", metrics)
     return metrics
 

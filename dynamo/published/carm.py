@@ -248,8 +248,8 @@ __all__ = [
     "gravity_vector_eq2_27",
 ]
 
-MM_PER_M = 1000.0          # mm per m
-KGMM2_PER_KGM2 = 1.0e6     # kg mm^2 per kg m^2
+MM_PER_M = 1000.0  # mm per m
+KGMM2_PER_KGM2 = 1.0e6  # kg mm^2 per kg m^2
 _M_PER_MM = 1.0 / MM_PER_M
 _KGM2_PER_KGMM2 = 1.0 / KGMM2_PER_KGM2
 
@@ -312,6 +312,7 @@ def _mat(rows):
 # Kinematics, eqs (2.3)-(2.6)
 # ---------------------------------------------------------------------------
 
+
 def base_to_frame2(q, params):
     """{B}->{2} transform, eq (2.3b), GOLD signs.
 
@@ -331,10 +332,7 @@ def base_to_frame2(q, params):
     c2, s2 = jnp.cos(q[1]), jnp.sin(q[1])
     z = jnp.zeros_like(c2)
     o = jnp.ones_like(c2)
-    T = _mat([[c2, -s2, z, z],
-              [z, z, -o, z],
-              [s2, c2, z, d1],
-              [z, z, z, o]])
+    T = _mat([[c2, -s2, z, z], [z, z, -o, z], [s2, c2, z, d1], [z, z, z, o]])
     return T.at[:3, 3].multiply(_M_PER_MM)
 
 
@@ -363,12 +361,14 @@ def frame2_to_wrist(q, params):
     S6, C6 = t.S("6"), t.C("6")
     z = jnp.zeros_like(S3)
     o = jnp.ones_like(S3)
-    T = _mat([
-        [S34 * C5 * C6 + C34 * S6, C34 * C6 - S34 * C5 * S6, S34 * S5, S3 * L1 + C34 * L2],
-        [-S5 * C6, S5 * S6, C5, z],
-        [C34 * C5 * C6 - S34 * S6, -S34 * C6 - C34 * C5 * S6, C34 * S5, C3 * L1 - S34 * L2],
-        [z, z, z, o],
-    ])
+    T = _mat(
+        [
+            [S34 * C5 * C6 + C34 * S6, C34 * C6 - S34 * C5 * S6, S34 * S5, S3 * L1 + C34 * L2],
+            [-S5 * C6, S5 * S6, C5, z],
+            [C34 * C5 * C6 - S34 * S6, -S34 * C6 - C34 * C5 * S6, C34 * S5, C3 * L1 - S34 * L2],
+            [z, z, z, o],
+        ]
+    )
     return T.at[:3, 3].multiply(_M_PER_MM)
 
 
@@ -423,10 +423,7 @@ def raven_port_transform(params):
     L3, L4, L5 = (jnp.asarray(p[k]) * 1.0 for k in ("L3", "L4", "L5"))
     z = jnp.zeros_like(L3)
     o = jnp.ones_like(L3)
-    T = _mat([[z, o, z, -L3],
-              [z, z, -o, L5],
-              [-o, z, z, -L4],
-              [z, z, z, o]])
+    T = _mat([[z, o, z, -L3], [z, z, -o, L5], [-o, z, z, -L4], [z, z, z, o]])
     return T.at[:3, 3].multiply(_M_PER_MM)
 
 
@@ -438,6 +435,7 @@ def base_to_port(q, params):
 # ---------------------------------------------------------------------------
 # Jacobian, eqs (2.19), (2.21)
 # ---------------------------------------------------------------------------
+
 
 def jacobian(q, params):
     """Base-frame Jacobian B J(Theta), eq (2.19), GOLD signs.
@@ -470,14 +468,16 @@ def jacobian(q, params):
     S5, C5 = t.S("5"), t.C("5")
     z = jnp.zeros_like(S2)
     o = jnp.ones_like(S2)
-    J = _mat([
-        [z, -S2 * (S3 * L1 + C34 * L2), C2 * (C3 * L1 - S34 * L2), -C2 * S34 * L2, z, z],
-        [z, z, S3 * L1 + C34 * L2, C34 * L2, z, z],
-        [o, C2 * (S3 * L1 + C34 * L2), S2 * (C3 * L1 - S34 * L2), -S2 * S34 * L2, z, z],
-        [z, z, -S2, -S2, C2 * C34, C2 * S34 * S5 - S2 * C5],
-        [z, -o, z, z, S34, -C34 * S5],
-        [z, z, C2, C2, S2 * C34, C2 * C5 + S2 * S34 * S5],
-    ])
+    J = _mat(
+        [
+            [z, -S2 * (S3 * L1 + C34 * L2), C2 * (C3 * L1 - S34 * L2), -C2 * S34 * L2, z, z],
+            [z, z, S3 * L1 + C34 * L2, C34 * L2, z, z],
+            [o, C2 * (S3 * L1 + C34 * L2), S2 * (C3 * L1 - S34 * L2), -S2 * S34 * L2, z, z],
+            [z, z, -S2, -S2, C2 * C34, C2 * S34 * S5 - S2 * C5],
+            [z, -o, z, z, S34, -C34 * S5],
+            [z, z, C2, C2, S2 * C34, C2 * C5 + S2 * S34 * S5],
+        ]
+    )
     return J.at[:3, 1:].multiply(_M_PER_MM)
 
 
@@ -498,13 +498,14 @@ def jacobian_determinant(q, params):
     C4 = t.C("4")
     C34 = t.C("34")
     S5, C5 = t.S("5"), t.C("5")
-    det = L1 * (S2 * S3 ** 2 * S5 * L1 + C34 * (C2 * C4 * C5 + S2 * S3 * S5) * L2)
-    return det * _M_PER_MM ** 2
+    det = L1 * (S2 * S3**2 * S5 * L1 + C34 * (C2 * C4 * C5 + S2 * S3 * S5) * L2)
+    return det * _M_PER_MM**2
 
 
 # ---------------------------------------------------------------------------
 # Inertia matrix, Appendix A.1 (A.2a-u)
 # ---------------------------------------------------------------------------
+
 
 def _mass_matrix_thesis(q, p):
     """Upper triangle of M (A.2a-u) in thesis units; dict {(i, j): value}, 1-based."""
@@ -535,131 +536,203 @@ def _mass_matrix_thesis(q, p):
         (X[2] * C2 - Y[2] * S2) * m2
         + (X[3] * C2 * S3 + Y[3] * C2 * C3 - Z[3] * S2) * m3
         + (X[4] * C2 * S34 + Y[4] * C2 * C34 - Z[4] * S2 + C2 * S3 * L1) * m4
-        + (X[5] * (C2 * C5 * S34 + S2 * S5) + Y[5] * (C5 * S2 - C2 * S34 * S5)
-           + Z[5] * C2 * C34 + C2 * (S3 * L1 + C34 * L2)) * m5
-        + (X[6] * (C6 * S2 * S5 + C2 * (C4 * (C5 * C6 * S3 + C3 * S6) + S4 * (C3 * C5 * C6 - S3 * S6)))
-           + Y[6] * (C2 * (C3 * (C4 * C6 - C5 * S4 * S6) - S3 * (C6 * S4 + C4 * C5 * S6)) - S2 * S5 * S6)
-           + Z[6] * (C2 * S34 * S5 - C5 * S2) + C2 * (S3 * L1 + C34 * L2)) * m6
+        + (
+            X[5] * (C2 * C5 * S34 + S2 * S5)
+            + Y[5] * (C5 * S2 - C2 * S34 * S5)
+            + Z[5] * C2 * C34
+            + C2 * (S3 * L1 + C34 * L2)
+        )
+        * m5
+        + (
+            X[6] * (C6 * S2 * S5 + C2 * (C4 * (C5 * C6 * S3 + C3 * S6) + S4 * (C3 * C5 * C6 - S3 * S6)))
+            + Y[6] * (C2 * (C3 * (C4 * C6 - C5 * S4 * S6) - S3 * (C6 * S4 + C4 * C5 * S6)) - S2 * S5 * S6)
+            + Z[6] * (C2 * S34 * S5 - C5 * S2)
+            + C2 * (S3 * L1 + C34 * L2)
+        )
+        * m6
     )
     # (A.2c)  [R4]
     M[1, 3] = S2 * (
         (X[3] * C3 - Y[3] * S3) * m3
         + (X[4] * C34 - Y[4] * S34 + C3 * L1) * m4
         + (X[5] * C34 * C5 - Y[5] * C34 * S5 - Z[5] * S34 + C3 * L1 - S34 * L2) * m5
-        + (X[6] * (C3 * C4 * C5 * C6 - S3 * S4 * C5 * C6 - S3 * C4 * S6 - C3 * S4 * S6)
-           + Y[6] * (S3 * S4 * C5 * S6 - C3 * C4 * C5 * S6 - S3 * C4 * C6 - C3 * S4 * C6)
-           + Z[6] * C34 * S5 + C3 * L1 - S34 * L2) * m6
+        + (
+            X[6] * (C3 * C4 * C5 * C6 - S3 * S4 * C5 * C6 - S3 * C4 * S6 - C3 * S4 * S6)
+            + Y[6] * (S3 * S4 * C5 * S6 - C3 * C4 * C5 * S6 - S3 * C4 * C6 - C3 * S4 * C6)
+            + Z[6] * C34 * S5
+            + C3 * L1
+            - S34 * L2
+        )
+        * m6
     )
     # (A.2d)  [R5]
     M[1, 4] = S2 * (
         (X[4] * C34 - Y[4] * S34) * m4
         + (X[5] * C34 * C5 - Y[5] * C34 * S5 - Z[5] * S34 - S34 * L2) * m5
-        + (X[6] * (C3 * (C4 * C5 * C6 - S4 * S6) - S3 * (C5 * C6 * S4 + C4 * S6))
-           + Y[6] * (S4 * (C5 * S3 * S6 - C3 * C6) - C4 * (C6 * S3 + C3 * C5 * S6))
-           + Z[6] * C34 * S5 - S34 * L2) * m6
+        + (
+            X[6] * (C3 * (C4 * C5 * C6 - S4 * S6) - S3 * (C5 * C6 * S4 + C4 * S6))
+            + Y[6] * (S4 * (C5 * S3 * S6 - C3 * C6) - C4 * (C6 * S3 + C3 * C5 * S6))
+            + Z[6] * C34 * S5
+            - S34 * L2
+        )
+        * m6
     )
     # (A.2e)  [R6]
-    M[1, 5] = (
-        (-X[5] * (S2 * S34 * S5 + C2 * C5) + Y[5] * (C2 * S5 - S2 * S34 * C5)) * m5
-        + (-X[6] * (S2 * S34 * S5 * C6 + C2 * C5 * C6) + Y[6] * (S2 * S34 * S5 * S6 + C2 * C5 * S6)
-           + Z[6] * (S2 * S34 * C5 - C2 * S5)) * m6
-    )
+    M[1, 5] = (-X[5] * (S2 * S34 * S5 + C2 * C5) + Y[5] * (C2 * S5 - S2 * S34 * C5)) * m5 + (
+        -X[6] * (S2 * S34 * S5 * C6 + C2 * C5 * C6)
+        + Y[6] * (S2 * S34 * S5 * S6 + C2 * C5 * S6)
+        + Z[6] * (S2 * S34 * C5 - C2 * S5)
+    ) * m6
     # (A.2f)  [R7: last COM6x term "- S2 C3 S4 C5 S6" from the tau1 copy]
     M[1, 6] = (
-        X[6] * (C2 * S5 * S6 - S2 * S3 * S4 * C6 - S2 * S3 * C4 * C5 * S6 + S2 * C3 * C4 * C6
-                - S2 * C3 * S4 * C5 * S6)
-        + Y[6] * (S2 * S3 * S4 * S6 + C2 * S5 * C6 - S2 * S3 * C4 * C5 * C6 - S2 * C3 * C4 * S6
-                  - S2 * C3 * S4 * C5 * C6)
+        X[6] * (C2 * S5 * S6 - S2 * S3 * S4 * C6 - S2 * S3 * C4 * C5 * S6 + S2 * C3 * C4 * C6 - S2 * C3 * S4 * C5 * S6)
+        + Y[6]
+        * (S2 * S3 * S4 * S6 + C2 * S5 * C6 - S2 * S3 * C4 * C5 * C6 - S2 * C3 * C4 * S6 - S2 * C3 * S4 * C5 * C6)
     ) * m6
     # (A.2h), (A.2g): ILLEGIBLE
     nan = jnp.full_like(C2, jnp.nan)
     M[2, 2] = nan
     M[2, 3] = nan
     # (A.2i)  [R8]
-    A24 = (-4 * (I(5, "xy") - I(6, "xz") * C6 + I(6, "yz") * S6) * C5 ** 2
-           - I(6, "xx") * S55 * S6 ** 2 + I(6, "yy") * S55 * S6 ** 2 + 4 * I(4, "xz")
-           + I(6, "xx") * C6 ** 2 * S55 - I(6, "yy") * C6 ** 2 * S55
-           + 2 * I(5, "xx") * S55 - 2 * I(5, "yy") * S55 + I(6, "xx") * S55 + I(6, "yy") * S55
-           - 2 * I(6, "zz") * S55 + 4 * S5 ** 2 * (I(5, "xy") - I(6, "xz") * C6 + I(6, "yz") * S6)
-           + 2 * I(6, "xy") * S55 * S66)
-    B24 = (2 * I(4, "yz") + C5 * (-2 * I(5, "yz") + 2 * I(6, "yz") * C6 + 2 * I(6, "xz") * S6)
-           - S5 * (2 * I(5, "xz") + 2 * I(6, "xy") * C66 + (I(6, "yy") - I(6, "xx")) * S66))
-    B24p = (-2 * I(4, "yz") + 2 * C5 * (I(5, "yz") - I(6, "yz") * C6 - I(6, "xz") * S6)
-            + S5 * (2 * I(5, "xz") + 2 * I(6, "xy") * C66 + (I(6, "yy") - I(6, "xx")) * S66))
-    P5 = ((Y[5] * C5 + X[5] * S5) * m5
-          - (Z[6] * C5 + S5 * (Y[6] * S6 - X[6] * C6)) * m6)
-    M[2, 4] = 0.25 * (
-        S3 * (S4 * A24 + 2 * C4 * B24)
-        - C3 * (C4 * A24 + 2 * S4 * B24p)
-        - 4 * S34 * L2 * P5
+    A24 = (
+        -4 * (I(5, "xy") - I(6, "xz") * C6 + I(6, "yz") * S6) * C5**2
+        - I(6, "xx") * S55 * S6**2
+        + I(6, "yy") * S55 * S6**2
+        + 4 * I(4, "xz")
+        + I(6, "xx") * C6**2 * S55
+        - I(6, "yy") * C6**2 * S55
+        + 2 * I(5, "xx") * S55
+        - 2 * I(5, "yy") * S55
+        + I(6, "xx") * S55
+        + I(6, "yy") * S55
+        - 2 * I(6, "zz") * S55
+        + 4 * S5**2 * (I(5, "xy") - I(6, "xz") * C6 + I(6, "yz") * S6)
+        + 2 * I(6, "xy") * S55 * S66
     )
+    B24 = (
+        2 * I(4, "yz")
+        + C5 * (-2 * I(5, "yz") + 2 * I(6, "yz") * C6 + 2 * I(6, "xz") * S6)
+        - S5 * (2 * I(5, "xz") + 2 * I(6, "xy") * C66 + (I(6, "yy") - I(6, "xx")) * S66)
+    )
+    B24p = (
+        -2 * I(4, "yz")
+        + 2 * C5 * (I(5, "yz") - I(6, "yz") * C6 - I(6, "xz") * S6)
+        + S5 * (2 * I(5, "xz") + 2 * I(6, "xy") * C66 + (I(6, "yy") - I(6, "xx")) * S66)
+    )
+    P5 = (Y[5] * C5 + X[5] * S5) * m5 - (Z[6] * C5 + S5 * (Y[6] * S6 - X[6] * C6)) * m6
+    M[2, 4] = 0.25 * (S3 * (S4 * A24 + 2 * C4 * B24) - C3 * (C4 * A24 + 2 * S4 * B24p) - 4 * S34 * L2 * P5)
     # (A.2j)
     M[2, 5] = 0.5 * (
-        -2 * I(6, "xy") * C3 * C4 * C5 * C6 ** 2 + I(6, "xx") * C4 * S3 * C6 ** 2
-        - I(6, "yy") * C4 * S3 * C6 ** 2 + I(6, "xx") * C3 * S4 * C6 ** 2 - I(6, "yy") * C3 * S4 * C6 ** 2
-        + 2 * I(6, "xy") * C5 * S3 * S4 * C6 ** 2 - 2 * I(6, "yz") * C3 * C4 * S5 * C6
-        + 2 * I(6, "yz") * S3 * S4 * S5 * C6 + 2 * I(6, "xy") * C3 * C4 * C5 * S6 ** 2
-        - I(6, "xx") * C4 * S3 * S6 ** 2
-        + I(6, "yy") * C4 * S3 * S6 ** 2 - I(6, "xx") * C3 * S4 * S6 ** 2 + I(6, "yy") * C3 * S4 * S6 ** 2
-        - 2 * I(6, "xy") * C5 * S3 * S4 * S6 ** 2 - 2 * I(5, "xz") * C3 * C4 * C5
-        - 2 * I(5, "zz") * C4 * S3 - I(6, "xx") * C4 * S3 - I(6, "yy") * C4 * S3
-        - 2 * I(5, "zz") * C3 * S4 - I(6, "xx") * C3 * S4 - I(6, "yy") * C3 * S4
+        -2 * I(6, "xy") * C3 * C4 * C5 * C6**2
+        + I(6, "xx") * C4 * S3 * C6**2
+        - I(6, "yy") * C4 * S3 * C6**2
+        + I(6, "xx") * C3 * S4 * C6**2
+        - I(6, "yy") * C3 * S4 * C6**2
+        + 2 * I(6, "xy") * C5 * S3 * S4 * C6**2
+        - 2 * I(6, "yz") * C3 * C4 * S5 * C6
+        + 2 * I(6, "yz") * S3 * S4 * S5 * C6
+        + 2 * I(6, "xy") * C3 * C4 * C5 * S6**2
+        - I(6, "xx") * C4 * S3 * S6**2
+        + I(6, "yy") * C4 * S3 * S6**2
+        - I(6, "xx") * C3 * S4 * S6**2
+        + I(6, "yy") * C3 * S4 * S6**2
+        - 2 * I(6, "xy") * C5 * S3 * S4 * S6**2
+        - 2 * I(5, "xz") * C3 * C4 * C5
+        - 2 * I(5, "zz") * C4 * S3
+        - I(6, "xx") * C4 * S3
+        - I(6, "yy") * C4 * S3
+        - 2 * I(5, "zz") * C3 * S4
+        - I(6, "xx") * C3 * S4
+        - I(6, "yy") * C3 * S4
         + 2 * I(5, "xz") * C5 * S3 * S4
-        + 2 * I(5, "yz") * C3 * C4 * S5 - 2 * I(5, "yz") * S3 * S4 * S5
-        - 2 * I(6, "xz") * C3 * C4 * S5 * S6 + 2 * I(6, "xz") * S3 * S4 * S5 * S6
+        + 2 * I(5, "yz") * C3 * C4 * S5
+        - 2 * I(5, "yz") * S3 * S4 * S5
+        - 2 * I(6, "xz") * C3 * C4 * S5 * S6
+        + 2 * I(6, "xz") * S3 * S4 * S5 * S6
         + I(6, "xx") * C3 * C4 * C5 * S66
-        - I(6, "yy") * C3 * C4 * C5 * S66 + 2 * I(6, "xy") * C4 * S3 * S66 + 2 * I(6, "xy") * C3 * S4 * S66
-        - I(6, "xx") * C5 * S3 * S4 * S66 + I(6, "yy") * C5 * S3 * S4 * S66
-        - 2 * (S3 * L1 + C34 * L2) * ((X[5] * C5 - Y[5] * S5) * m5
-                                      + (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6)) * m6)
+        - I(6, "yy") * C3 * C4 * C5 * S66
+        + 2 * I(6, "xy") * C4 * S3 * S66
+        + 2 * I(6, "xy") * C3 * S4 * S66
+        - I(6, "xx") * C5 * S3 * S4 * S66
+        + I(6, "yy") * C5 * S3 * S4 * S66
+        - 2 * (S3 * L1 + C34 * L2) * ((X[5] * C5 - Y[5] * S5) * m5 + (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6)) * m6)
     )
     # (A.2k)
     M[2, 6] = (
-        -I(6, "xz") * C3 * C4 * C5 * C6 + I(6, "yz") * C4 * S3 * C6 + I(6, "yz") * C3 * S4 * C6
-        + I(6, "xz") * C5 * S3 * S4 * C6 + I(6, "zz") * C3 * C4 * S5 - I(6, "zz") * S3 * S4 * S5
-        + I(6, "yz") * C3 * C4 * C5 * S6 + I(6, "xz") * C4 * S3 * S6 + I(6, "xz") * C3 * S4 * S6
+        -I(6, "xz") * C3 * C4 * C5 * C6
+        + I(6, "yz") * C4 * S3 * C6
+        + I(6, "yz") * C3 * S4 * C6
+        + I(6, "xz") * C5 * S3 * S4 * C6
+        + I(6, "zz") * C3 * C4 * S5
+        - I(6, "zz") * S3 * S4 * S5
+        + I(6, "yz") * C3 * C4 * C5 * S6
+        + I(6, "xz") * C4 * S3 * S6
+        + I(6, "xz") * C3 * S4 * S6
         - I(6, "yz") * C5 * S3 * S4 * S6
         + S3 * S5 * (Y[6] * C6 + X[6] * S6) * L1 * m6
         + C34 * S5 * (Y[6] * C6 + X[6] * S6) * L2 * m6
     )
     # Common groups of (A.2l), (A.2m), (A.2p)  [R9, R10, R11]
-    G_L1 = ((X[4] * C4 - Y[4] * S4) * m4
-            + (-Z[5] * S4 - L2 * S4 + C4 * (X[5] * C5 - Y[5] * S5)) * m5
-            + (-S4 * (Y[6] * C6 + X[6] * S6) + C4 * (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6))
-               - S4 * L2) * m6)
-    K4 = (8 * I(4, "zz") + 4 * I(5, "xx") + 4 * I(5, "yy") + 2 * I(6, "xx") + 2 * I(6, "yy")
-          + 4 * I(6, "zz")
-          - 2 * (2 * I(5, "xx") - 2 * I(5, "yy") + I(6, "xx") + I(6, "yy") - 2 * I(6, "zz")) * C55
-          + (I(6, "yy") - I(6, "xx")) * C("55-66") - 4 * I(6, "yz") * C("55-6")
-          + 2 * I(6, "xx") * C66 - 2 * I(6, "yy") * C66
-          - I(6, "xx") * C("5566") + I(6, "yy") * C("5566") + 4 * I(6, "yz") * C("556")
-          - 8 * I(5, "xy") * S55 + 2 * I(6, "xy") * S("55-66") + 4 * I(6, "xz") * S("55-6")
-          + 4 * I(6, "xy") * S66 - 2 * I(6, "xy") * S("5566") + 4 * I(6, "xz") * S("556"))
+    G_L1 = (
+        (X[4] * C4 - Y[4] * S4) * m4
+        + (-Z[5] * S4 - L2 * S4 + C4 * (X[5] * C5 - Y[5] * S5)) * m5
+        + (-S4 * (Y[6] * C6 + X[6] * S6) + C4 * (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6)) - S4 * L2) * m6
+    )
+    K4 = (
+        8 * I(4, "zz")
+        + 4 * I(5, "xx")
+        + 4 * I(5, "yy")
+        + 2 * I(6, "xx")
+        + 2 * I(6, "yy")
+        + 4 * I(6, "zz")
+        - 2 * (2 * I(5, "xx") - 2 * I(5, "yy") + I(6, "xx") + I(6, "yy") - 2 * I(6, "zz")) * C55
+        + (I(6, "yy") - I(6, "xx")) * C("55-66")
+        - 4 * I(6, "yz") * C("55-6")
+        + 2 * I(6, "xx") * C66
+        - 2 * I(6, "yy") * C66
+        - I(6, "xx") * C("5566")
+        + I(6, "yy") * C("5566")
+        + 4 * I(6, "yz") * C("556")
+        - 8 * I(5, "xy") * S55
+        + 2 * I(6, "xy") * S("55-66")
+        + 4 * I(6, "xz") * S("55-6")
+        + 4 * I(6, "xy") * S66
+        - 2 * I(6, "xy") * S("5566")
+        + 4 * I(6, "xz") * S("556")
+    )
     L2grp = Z[5] * m5 + (Y[6] * C6 + X[6] * S6) * m6
     # (A.2l)
     M[3, 3] = 0.25 * (
-        4 * (m4 + m5 + m6) * L1 ** 2 + 8 * G_L1 * L1
+        4 * (m4 + m5 + m6) * L1**2
+        + 8 * G_L1 * L1
         + 0.5 * (8 * I(3, "zz") + K4)
-        + 4 * L2 ** 2 * (m5 + m6) + 8 * L2 * L2grp
+        + 4 * L2**2 * (m5 + m6)
+        + 8 * L2 * L2grp
     )
     # (A.2m)  [R10]
-    M[3, 4] = 0.25 * (
-        4 * (m5 + m6) * L2 ** 2 + 8 * L2grp * L2 + 0.5 * K4 + 4 * L1 * G_L1
-    )
+    M[3, 4] = 0.25 * (4 * (m5 + m6) * L2**2 + 8 * L2grp * L2 + 0.5 * K4 + 4 * L1 * G_L1)
     # (A.2n)
     M[3, 5] = (
-        I(6, "xy") * S5 * (C6 ** 2 - S6 ** 2) - I(6, "yz") * C5 * C6 + I(6, "yy") * S5 * S6 * C6
-        + I(5, "yz") * C5 + I(5, "xz") * S5 - I(6, "xz") * C5 * S6 - 0.5 * I(6, "xx") * S5 * S66
-        - S4 * L1 * P5 + L2 * P5
+        I(6, "xy") * S5 * (C6**2 - S6**2)
+        - I(6, "yz") * C5 * C6
+        + I(6, "yy") * S5 * S6 * C6
+        + I(5, "yz") * C5
+        + I(5, "xz") * S5
+        - I(6, "xz") * C5 * S6
+        - 0.5 * I(6, "xx") * S5 * S66
+        - S4 * L1 * P5
+        + L2 * P5
     )
     # (A.2o)
     M[3, 6] = (
-        I(6, "zz") * C5 + (Y[6] * C6 + X[6] * S6) * L2 * m6 * C5 + I(6, "xz") * C6 * S5
+        I(6, "zz") * C5
+        + (Y[6] * C6 + X[6] * S6) * L2 * m6 * C5
+        + I(6, "xz") * C6 * S5
         - I(6, "yz") * S5 * S6
         + (C4 * (X[6] * C6 - Y[6] * S6) - C5 * S4 * (Y[6] * C6 + X[6] * S6)) * L1 * m6
     )
     # (A.2p)  [R11]
-    M[4, 4] = 0.125 * (8 * (m5 + m6) * L2 ** 2 + 16 * L2grp * L2 + K4)
+    M[4, 4] = 0.125 * (8 * (m5 + m6) * L2**2 + 16 * L2grp * L2 + K4)
     # (A.2q)
     M[4, 5] = (
         C5 * (I(5, "yz") - I(6, "yz") * C6 - I(6, "xz") * S6)
@@ -667,11 +740,9 @@ def _mass_matrix_thesis(q, p):
         + L2 * P5
     )
     # (A.2r)
-    M[4, 6] = (I(6, "zz") * C5 + (Y[6] * C6 + X[6] * S6) * L2 * m6 * C5
-               + S5 * (I(6, "xz") * C6 - I(6, "yz") * S6))
+    M[4, 6] = I(6, "zz") * C5 + (Y[6] * C6 + X[6] * S6) * L2 * m6 * C5 + S5 * (I(6, "xz") * C6 - I(6, "yz") * S6)
     # (A.2s)
-    M[5, 5] = 0.5 * (2 * I(5, "zz") + I(6, "xx") + I(6, "yy") + (I(6, "yy") - I(6, "xx")) * C66
-                     - 2 * I(6, "xy") * S66)
+    M[5, 5] = 0.5 * (2 * I(5, "zz") + I(6, "xx") + I(6, "yy") + (I(6, "yy") - I(6, "xx")) * C66 - 2 * I(6, "xy") * S66)
     # (A.2t)  [R12]
     M[5, 6] = -I(6, "yz") * C6 - I(6, "xz") * S6
     # (A.2u)
@@ -709,6 +780,7 @@ def mass_matrix(q, params):
 # Gravity, Appendix A.3 (A.4a-f)
 # ---------------------------------------------------------------------------
 
+
 def gravity_vector(q, params):
     """Gravity terms G(Theta), Appendix A.3 (eqs A.4a-f), GOLD arm, as printed.
 
@@ -735,9 +807,11 @@ def gravity_vector(q, params):
     # (A.4a), (A.4b)
     G1 = zero
     G2 = zero
-    grp34 = ((Y[4] * C34 + X[4] * S34) * m4
-             + (Z[5] * C34 + S34 * (X[5] * C5 - Y[5] * S5)) * m5
-             + (C34 * (Y[6] * C6 + X[6] * S6) + S34 * (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6))) * m6)
+    grp34 = (
+        (Y[4] * C34 + X[4] * S34) * m4
+        + (Z[5] * C34 + S34 * (X[5] * C5 - Y[5] * S5)) * m5
+        + (C34 * (Y[6] * C6 + X[6] * S6) + S34 * (Z[6] * S5 + C5 * (X[6] * C6 - Y[6] * S6))) * m6
+    )
     # (A.4c)  [R13]
     G3 = -g * (Y[3] * C3 + X[3] * S3) * m3 - g * grp34
     # (A.4d)  [R14]
@@ -753,6 +827,7 @@ def gravity_vector(q, params):
 # ---------------------------------------------------------------------------
 # Centrifugal and Coriolis terms, Appendix A.2 (A.3a-f)
 # ---------------------------------------------------------------------------
+
 
 def coriolis_vector(q, qd, params):
     """Centrifugal/Coriolis vector V(Theta, Theta-dot), Appendix A.2 (A.3a-f).
@@ -814,64 +889,131 @@ def v6_best_reading(q, qd, params, s66_term="I6xy"):
 
     d2, d3, d4, d5 = qd[1], qd[2], qd[3], qd[4]
     A_terms = (
-        (+8, "xy", C, "3344-566"), (+8, "xy", C, "33445-66"), (-12, "xy", C, "3344-66"),
-        (+2, "xz", C, "3344-556"), (-2, "xy", C, "3344-5566"), (-4, "xz", C, "3344-56"),
-        (-4, "xy", C, "55-66"), (-2, "xy", C, "334455-66"), (+4, "xz", C, "33445-6"),
-        (-4, "xz", C, "55-6"), (-2, "xz", C, "334455-6"), (+8, "xy", C, "66"),
-        (-12, "xy", C, "334466"), (-2, "xz", C, "334466-55"), (-2, "xy", C, "334466-55"),
-        (-4, "xz", C, "33446-5"), (-4, "xy", C, "5566"), (-2, "xy", C, "33445566"),
-        (+4, "xz", C, "334456"), (+4, "xz", C, "556"), (+2, "xz", C, "3344556"),
-        (-8, "xy", C, "334466-5"), (-8, "xy", C, "3344566"),
-        (+4, "xx", S, "3344-566"), (-4, "yy", S, "3344-566"), (+4, "xx", S, "33445-66"),
-        (-4, "yy", S, "33445-66"), (-6, "xx", S, "3344-66"), (+6, "yy", S, "3344-66"),
-        (+2, "yz", S, "3344-556"), (-1, "xx", S, "3344-5566"), (+1, "yy", S, "3344-5566"),
-        (-4, "yz", S, "3344-56"), (-2, "xx", S, "55-66"), (+2, "yy", S, "55-66"),
-        (-1, "xx", S, "334455-66"), (+1, "yy", S, "334455-66"), (+4, "yz", S, "33445-6"),
-        (-4, "yz", S, "55-6"), (-2, "yz", S, "334455-6"), (-4, "xx", S, "66"),
-        (+4, "yy", S, "66"), (+6, "xx", S, "334466"), (-6, "yy", S, "334466"),
-        (+2, "yz", S, "334466-55"), (+1, "xx", S, "334466-55"), (-1, "yy", S, "334466-55"),
-        (+4, "yz", S, "33446-5"), (+2, "xx", S, "5566"), (-2, "yy", S, "5566"),
-        (+1, "xx", S, "33445566"), (-1, "yy", S, "33445566"), (-4, "yz", S, "334456"),
-        (-4, "yz", S, "556"), (-2, "yz", S, "3344556"), (+4, "xx", S, "334466-5"),
-        (-4, "yy", S, "334466-5"), (+4, "xx", S, "3344566"), (-4, "yy", S, "3344566"),
+        (+8, "xy", C, "3344-566"),
+        (+8, "xy", C, "33445-66"),
+        (-12, "xy", C, "3344-66"),
+        (+2, "xz", C, "3344-556"),
+        (-2, "xy", C, "3344-5566"),
+        (-4, "xz", C, "3344-56"),
+        (-4, "xy", C, "55-66"),
+        (-2, "xy", C, "334455-66"),
+        (+4, "xz", C, "33445-6"),
+        (-4, "xz", C, "55-6"),
+        (-2, "xz", C, "334455-6"),
+        (+8, "xy", C, "66"),
+        (-12, "xy", C, "334466"),
+        (-2, "xz", C, "334466-55"),
+        (-2, "xy", C, "334466-55"),
+        (-4, "xz", C, "33446-5"),
+        (-4, "xy", C, "5566"),
+        (-2, "xy", C, "33445566"),
+        (+4, "xz", C, "334456"),
+        (+4, "xz", C, "556"),
+        (+2, "xz", C, "3344556"),
+        (-8, "xy", C, "334466-5"),
+        (-8, "xy", C, "3344566"),
+        (+4, "xx", S, "3344-566"),
+        (-4, "yy", S, "3344-566"),
+        (+4, "xx", S, "33445-66"),
+        (-4, "yy", S, "33445-66"),
+        (-6, "xx", S, "3344-66"),
+        (+6, "yy", S, "3344-66"),
+        (+2, "yz", S, "3344-556"),
+        (-1, "xx", S, "3344-5566"),
+        (+1, "yy", S, "3344-5566"),
+        (-4, "yz", S, "3344-56"),
+        (-2, "xx", S, "55-66"),
+        (+2, "yy", S, "55-66"),
+        (-1, "xx", S, "334455-66"),
+        (+1, "yy", S, "334455-66"),
+        (+4, "yz", S, "33445-6"),
+        (-4, "yz", S, "55-6"),
+        (-2, "yz", S, "334455-6"),
+        (-4, "xx", S, "66"),
+        (+4, "yy", S, "66"),
+        (+6, "xx", S, "334466"),
+        (-6, "yy", S, "334466"),
+        (+2, "yz", S, "334466-55"),
+        (+1, "xx", S, "334466-55"),
+        (-1, "yy", S, "334466-55"),
+        (+4, "yz", S, "33446-5"),
+        (+2, "xx", S, "5566"),
+        (-2, "yy", S, "5566"),
+        (+1, "xx", S, "33445566"),
+        (-1, "yy", S, "33445566"),
+        (-4, "yz", S, "334456"),
+        (-4, "yz", S, "556"),
+        (-2, "yz", S, "3344556"),
+        (+4, "xx", S, "334466-5"),
+        (-4, "yy", S, "334466-5"),
+        (+4, "xx", S, "3344566"),
+        (-4, "yy", S, "3344566"),
     )
     A = sum(c * I(ab) * f(code) for c, ab, f, code in A_terms)
-    a6 = Y6 * C6 + X6 * S6          # (COM6y C6 + COM6x S6)
-    b6 = X6 * C6 - Y6 * S6          # (COM6x C6 - COM6y S6)
-    A = (A + 32 * S3 * (S3 * (C4 * C5 * a6 + S4 * b6) + C3 * (C5 * S4 * a6 - C4 * b6)) * L1 * m6
-         - 32 * C34 * (C3 * (C4 * b6 - C5 * S4 * a6) - S3 * (C4 * C5 * a6 + S4 * b6)) * L2 * m6)
-    X3 = (-2 * I("xy") * C3 * C4 * C5 * C6 ** 2 + I("xx") * C4 * S3 * C6 ** 2
-          - I("yy") * C4 * S3 * C6 ** 2 + I("xx") * C3 * S4 * C6 ** 2 - I("yy") * C3 * S4 * C6 ** 2
-          + 2 * I("xy") * C5 * S3 * S4 * C6 ** 2 - 2 * I("yz") * C3 * C4 * S5 * C6
-          + 2 * I("yz") * S3 * S4 * S5 * C6 + 2 * I("xy") * C3 * C4 * C5 * S6 ** 2
-          - I("xx") * C4 * S3 * S6 ** 2 + I("yy") * C4 * S3 * S6 ** 2 - I("xx") * C3 * S4 * S6 ** 2
-          + I("yy") * C3 * S4 * S6 ** 2 - 2 * I("xy") * C5 * S3 * S4 * S6 ** 2
-          + I("zz") * C4 * S3 + I("zz") * C3 * S4 - 2 * I("xz") * C3 * C4 * S5 * S6
-          + 2 * I("xz") * S3 * S4 * S5 * S6 + I("xx") * C3 * C4 * C5 * S66
-          - I("yy") * C3 * C4 * C5 * S66 + 2 * I("xy") * C4 * S3 * S66 + 2 * I("xy") * C3 * S4 * S66
-          - I("xx") * C5 * S3 * S4 * S66 + I("yy") * C5 * S3 * S4 * S66
-          - 2 * C3 * a6 * L1 * m6 + 2 * S34 * a6 * L2 * m6)
+    a6 = Y6 * C6 + X6 * S6  # (COM6y C6 + COM6x S6)
+    b6 = X6 * C6 - Y6 * S6  # (COM6x C6 - COM6y S6)
+    A = (
+        A
+        + 32 * S3 * (S3 * (C4 * C5 * a6 + S4 * b6) + C3 * (C5 * S4 * a6 - C4 * b6)) * L1 * m6
+        - 32 * C34 * (C3 * (C4 * b6 - C5 * S4 * a6) - S3 * (C4 * C5 * a6 + S4 * b6)) * L2 * m6
+    )
+    X3 = (
+        -2 * I("xy") * C3 * C4 * C5 * C6**2
+        + I("xx") * C4 * S3 * C6**2
+        - I("yy") * C4 * S3 * C6**2
+        + I("xx") * C3 * S4 * C6**2
+        - I("yy") * C3 * S4 * C6**2
+        + 2 * I("xy") * C5 * S3 * S4 * C6**2
+        - 2 * I("yz") * C3 * C4 * S5 * C6
+        + 2 * I("yz") * S3 * S4 * S5 * C6
+        + 2 * I("xy") * C3 * C4 * C5 * S6**2
+        - I("xx") * C4 * S3 * S6**2
+        + I("yy") * C4 * S3 * S6**2
+        - I("xx") * C3 * S4 * S6**2
+        + I("yy") * C3 * S4 * S6**2
+        - 2 * I("xy") * C5 * S3 * S4 * S6**2
+        + I("zz") * C4 * S3
+        + I("zz") * C3 * S4
+        - 2 * I("xz") * C3 * C4 * S5 * S6
+        + 2 * I("xz") * S3 * S4 * S5 * S6
+        + I("xx") * C3 * C4 * C5 * S66
+        - I("yy") * C3 * C4 * C5 * S66
+        + 2 * I("xy") * C4 * S3 * S66
+        + 2 * I("xy") * C3 * S4 * S66
+        - I("xx") * C5 * S3 * S4 * S66
+        + I("yy") * C5 * S3 * S4 * S66
+        - 2 * C3 * a6 * L1 * m6
+        + 2 * S34 * a6 * L2 * m6
+    )
     u = I("zz") + (I("xx") - I("yy")) * C66 + 2 * I("xy") * S66
     w = 2 * S5 * (I("yz") * C6 + I("xz") * S6) + C5 * (2 * I("xy") * C66 + (I("yy") - I("xx")) * S66)
     X4 = C3 * (C4 * w - S4 * u) - S3 * (C4 * u + S4 * w) - 2 * S34 * a6 * L2 * m6
     v = I("zz") + (I("yy") - I("xx")) * C66 - 2 * I("xy") * S66
     r = 2 * I("xy") * C66 + (I("yy") - I("xx")) * S66
-    X5 = (C3 * (S4 * r + C4 * (2 * S5 * (I("yz") * S6 - I("xz") * C6) - C5 * v))
-          + S3 * (C4 * r + S4 * (2 * S5 * (I("xz") * C6 - I("yz") * S6) + C5 * v)))
+    X5 = C3 * (S4 * r + C4 * (2 * S5 * (I("yz") * S6 - I("xz") * C6) - C5 * v)) + S3 * (
+        C4 * r + S4 * (2 * S5 * (I("xz") * C6 - I("yz") * S6) + C5 * v)
+    )
     extra = {"I6xy": 2 * I("xy") * S66, "I6yz": 2 * I("yz") * S66, None: 0.0}[s66_term]
-    C34g = (-2 * I("xy") * C66 * S5 ** 2 + I("xx") * S66 * S5 ** 2 - I("yy") * S66 * S5 ** 2
-            + I("yz") * C6 * S55 + I("xz") * S55 * S6 - 2 * b6 * L2 * m6)
+    C34g = (
+        -2 * I("xy") * C66 * S5**2
+        + I("xx") * S66 * S5**2
+        - I("yy") * S66 * S5**2
+        + I("yz") * C6 * S55
+        + I("xz") * S55 * S6
+        - 2 * b6 * L2 * m6
+    )
     C33g = C34g + extra + 2 * (C4 * C5 * a6 + S4 * b6) * L1 * m6
     C35g = 2 * C5 * (I("xz") * C6 - I("yz") * S6) - S5 * v
-    D44 = 4 * S5 * (2 * C5 * (I("yz") * C6 + I("xz") * S6)
-                    + S5 * ((I("xx") - I("yy")) * S66 - 2 * I("xy") * C66)) - 8 * b6 * L2 * m6
+    D44 = (
+        4 * S5 * (2 * C5 * (I("yz") * C6 + I("xz") * S6) + S5 * ((I("xx") - I("yy")) * S66 - 2 * I("xy") * C66))
+        - 8 * b6 * L2 * m6
+    )
     D55 = r
     D45 = C35g
     V6 = (1.0 / 32.0) * (
-        A * d2 ** 2
+        A * d2**2
         - 32 * (S5 * X3 * d3 - S5 * X4 * d4 + X5 * d5) * d2
-        + 16 * ((C33g * d3 + 2 * C34g * d4 + C35g * d5) * d3
-                + 0.25 * D44 * d4 ** 2 + D55 * d5 ** 2 + 2 * D45 * d4 * d5)
+        + 16 * ((C33g * d3 + 2 * C34g * d4 + C35g * d5) * d3 + 0.25 * D44 * d4**2 + D55 * d5**2 + 2 * D45 * d4 * d5)
     )
     return V6 * 1e-6
 
@@ -879,6 +1021,7 @@ def v6_best_reading(q, qd, params, s66_term="I6xy"):
 # ---------------------------------------------------------------------------
 # General (Yoshikawa) forms, eqs (2.24)-(2.27)
 # ---------------------------------------------------------------------------
+
 
 def _link_transforms_table21(q_mm, p):
     """0_kT, k = 1..6, thesis units (mm), from Table 2.1 (GOLD) via the Craig transform.
@@ -904,12 +1047,14 @@ def _link_transforms_table21(q_mm, p):
             ca = 0.0
         ct, st = jnp.cos(theta), jnp.sin(theta)
         z = 0.0 * ct
-        A = _mat([
-            [ct, -st, z, z + a],
-            [st * ca, ct * ca, z - sa, -sa * d + z],
-            [st * sa, ct * sa, z + ca, ca * d + z],
-            [z, z, z, z + 1.0],
-        ])
+        A = _mat(
+            [
+                [ct, -st, z, z + a],
+                [st * ca, ct * ca, z - sa, -sa * d + z],
+                [st * sa, ct * sa, z + ca, ca * d + z],
+                [z, z, z, z + 1.0],
+            ]
+        )
         T = T @ A
         out.append(T)
     return jnp.stack(out)
@@ -932,12 +1077,16 @@ def pseudo_inertia(params):
         xy, xz, yz = p["I%dxy" % i], p["I%dxz" % i], p["I%dyz" % i]
         m = p["m%d" % i]
         cx, cy, cz = p["COM%dx" % i], p["COM%dy" % i], p["COM%dz" % i]
-        Hs.append(_mat([
-            [(-xx + yy + zz) / 2, xy, xz, m * cx],
-            [xy, (xx - yy + zz) / 2, yz, m * cy],
-            [xz, yz, (xx + yy - zz) / 2, m * cz],
-            [m * cx, m * cy, m * cz, m + 0.0 * xx],
-        ]))
+        Hs.append(
+            _mat(
+                [
+                    [(-xx + yy + zz) / 2, xy, xz, m * cx],
+                    [xy, (xx - yy + zz) / 2, yz, m * cy],
+                    [xz, yz, (xx + yy - zz) / 2, m * cz],
+                    [m * cx, m * cy, m * cz, m + 0.0 * xx],
+                ]
+            )
+        )
     return jnp.stack(Hs)
 
 
@@ -957,7 +1106,7 @@ def mass_matrix_eq2_25(q, params):
     p = _thesis_units(params)
     H = pseudo_inertia(params)
     qm = _q_mm(q)
-    dT = jax.jacfwd(lambda x: _link_transforms_table21(x, p))(qm)   # (k, a, b, j)
+    dT = jax.jacfwd(lambda x: _link_transforms_table21(x, p))(qm)  # (k, a, b, j)
     terms = jnp.einsum("kabj,kbc,kaci->kij", dT, H, dT)
     k = np.arange(6)[:, None, None]
     i = np.arange(6)[None, :, None]
@@ -982,8 +1131,8 @@ def coriolis_vector_eq2_26(q, qd, params):
     qm = _q_mm(q)
     qdm = _q_mm(qd)
     f = lambda x: _link_transforms_table21(x, p)  # noqa: E731
-    dT = jax.jacfwd(f)(qm)                      # (k, a, b, i)
-    ddT = jax.jacfwd(jax.jacfwd(f))(qm)         # (k, a, b, j, m)
+    dT = jax.jacfwd(f)(qm)  # (k, a, b, i)
+    ddT = jax.jacfwd(jax.jacfwd(f))(qm)  # (k, a, b, j, m)
     terms = jnp.einsum("kabjm,kbc,kaci->kijm", ddT, H, dT)
     k = np.arange(6)[:, None, None, None]
     i = np.arange(6)[None, :, None, None]
@@ -1007,10 +1156,14 @@ def gravity_vector_eq2_27(q, params, com_homogeneous=1.0):
     """
     p = _thesis_units(params)
     qm = _q_mm(q)
-    dT = jax.jacfwd(lambda x: _link_transforms_table21(x, p))(qm)   # (j, a, b, i)
+    dT = jax.jacfwd(lambda x: _link_transforms_table21(x, p))(qm)  # (j, a, b, i)
     gvec = jnp.array([0.0, 1.0, 0.0, 0.0]) * p["g"]
-    com = jnp.stack([jnp.stack([p["COM%dx" % j], p["COM%dy" % j], p["COM%dz" % j],
-                                com_homogeneous + 0.0 * p["COM%dx" % j]]) for j in range(1, 7)])
+    com = jnp.stack(
+        [
+            jnp.stack([p["COM%dx" % j], p["COM%dy" % j], p["COM%dz" % j], com_homogeneous + 0.0 * p["COM%dx" % j]])
+            for j in range(1, 7)
+        ]
+    )
     mass = jnp.stack([p["m%d" % j] + 0.0 * p["COM1x"] for j in range(1, 7)])
     Gt = -jnp.einsum("j,a,jabi,jb->i", mass, gvec, dT, com)
     return Gt * jnp.asarray(_FORCE_SCALE)

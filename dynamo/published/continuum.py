@@ -257,6 +257,7 @@ signs, qd ~ N(0, 1)), jit + vmap, float64:
 * The 36 V entries in _V_TABLE were compared mechanically (parsed) with the
   OCR text of eqs. (79)-(114): identical.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -313,11 +314,26 @@ RELIABILITY = {
 
 #: Order of the 21 distinct entries K_{qi qj} (i <= j) of eq. (25).
 K_ENTRY_NAMES = (
-    "d1d1", "d1d2", "d1d3", "d1k1", "d1k2", "d1k3",
-    "d2d2", "d2d3", "d2k1", "d2k2", "d2k3",
-    "d3d3", "d3k1", "d3k2", "d3k3",
-    "k1k1", "k1k2", "k1k3",
-    "k2k2", "k2k3",
+    "d1d1",
+    "d1d2",
+    "d1d3",
+    "d1k1",
+    "d1k2",
+    "d1k3",
+    "d2d2",
+    "d2d3",
+    "d2k1",
+    "d2k2",
+    "d2k3",
+    "d3d3",
+    "d3k1",
+    "d3k2",
+    "d3k3",
+    "k1k1",
+    "k1k2",
+    "k1k3",
+    "k2k2",
+    "k2k3",
     "k3k3",
 )
 _VARS = ("d1", "d2", "d3", "k1", "k2", "k3")
@@ -332,42 +348,97 @@ def _r_impl(d1, d2, d3, k1, k2, k3, cos, sin):
     """r_1 .. r_26, eqs. (53)-(78); returns a tuple, index 0 is r_1."""
     d = d1 + d2 + d3
     s12 = d1 + d2
-    r1 = d1 * cos(d1 * k1) - sin(d1 * k1) / k1                       # (53)
-    r2 = d2 * cos(d2 * k2) - sin(d2 * k2) / k2                       # (54)
-    r3 = d3 * cos(d3 * k3) - sin(d3 * k3) / k3                       # (55)
-    r4 = (cos(d * k3) - cos(d1 * k1 - d * k3)) / (k1 * k3**2)        # (56)
-    r5 = 1 - cos(d2 * k2)                                            # (57)
-    r6 = (cos(s12 * k2 - d * k3) - cos(d1 * k2 - d * k3)) / k2       # (58)
-    r7 = 1 - cos(d3 * k3)                                            # (59)
-    r8 = (sin(d1 * k2) - sin(s12 * k2)) / (k1 * k2**2)               # (60)
-    r9 = (sin(d1 * (k1 - k2)) - sin(d1 * k1 - s12 * k2)) / (k1 * k2**2)   # (61)
+    r1 = d1 * cos(d1 * k1) - sin(d1 * k1) / k1  # (53)
+    r2 = d2 * cos(d2 * k2) - sin(d2 * k2) / k2  # (54)
+    r3 = d3 * cos(d3 * k3) - sin(d3 * k3) / k3  # (55)
+    r4 = (cos(d * k3) - cos(d1 * k1 - d * k3)) / (k1 * k3**2)  # (56)
+    r5 = 1 - cos(d2 * k2)  # (57)
+    r6 = (cos(s12 * k2 - d * k3) - cos(d1 * k2 - d * k3)) / k2  # (58)
+    r7 = 1 - cos(d3 * k3)  # (59)
+    r8 = (sin(d1 * k2) - sin(s12 * k2)) / (k1 * k2**2)  # (60)
+    r9 = (sin(d1 * (k1 - k2)) - sin(d1 * k1 - s12 * k2)) / (k1 * k2**2)  # (61)
     r10 = (sin(d1 * k1 - s12 * k3) - sin(d1 * k1 - d * k3)) / (k1 * k3**2)  # (62)
-    r11 = (sin(d1 * k2 - s12 * k3) - sin(d1 * k2 - d * k3)            # (63), R7
-           + sin(s12 * k2 - d * k3) - sin(s12 * (k2 - k3))) / (k2 * k3**2)
-    r12 = (sin(s12 * k3) - sin(d * k3)) / k3**2                      # (64)
-    r13 = (cos(d1 * k2) - cos(s12 * k2)) / k2**2                     # (65)
-    r14 = (cos(s12 * k3) - cos(d * k3)) / k3**2                      # (66)
+    r11 = (
+        sin(d1 * k2 - s12 * k3)
+        - sin(d1 * k2 - d * k3)  # (63), R7
+        + sin(s12 * k2 - d * k3)
+        - sin(s12 * (k2 - k3))
+    ) / (k2 * k3**2)
+    r12 = (sin(s12 * k3) - sin(d * k3)) / k3**2  # (64)
+    r13 = (cos(d1 * k2) - cos(s12 * k2)) / k2**2  # (65)
+    r14 = (cos(s12 * k3) - cos(d * k3)) / k3**2  # (66)
     r15 = (cos(d1 * k1 - s12 * k3) + cos(d1 * k1 - d * k3)) / (k1**2 * k3**2)  # (67)
-    r16 = (sin(s12 * k3) - sin(d * k3)) / (k1 * k3**2)               # (68)
+    r16 = (sin(s12 * k3) - sin(d * k3)) / (k1 * k3**2)  # (68)
     r17 = (cos(s12 * k2 - d1 * k1) - cos(d1 * (k2 - k1))) / (k1**2 * k2**2)  # (69)
-    r18 = (cos(d * k3) + cos(s12 * k3)) / (k1**2 * k3**2)            # (70)
-    r19 = (sin(d * k3) + sin(s12 * k3)) / k3**2                      # (71)
-    r20 = -(d2 + d3) * cos(d1 * k1) + d1 + d2 + d3 - sin(d1 * k1) / k1   # (72)
-    r21 = -d3 * cos(d2 * k2) + d2 + d3 - sin(d2 * k2) / k2           # (73)
-    r22 = d3 - sin(d3 * k3) / k3                                     # (74)
-    r23 = d3 / (k1 * k2) * (cos(s12 * k2) - cos(d1 * k1 - s12 * k2))    # (75)
+    r18 = (cos(d * k3) + cos(s12 * k3)) / (k1**2 * k3**2)  # (70)
+    r19 = (sin(d * k3) + sin(s12 * k3)) / k3**2  # (71)
+    r20 = -(d2 + d3) * cos(d1 * k1) + d1 + d2 + d3 - sin(d1 * k1) / k1  # (72)
+    r21 = -d3 * cos(d2 * k2) + d2 + d3 - sin(d2 * k2) / k2  # (73)
+    r22 = d3 - sin(d3 * k3) / k3  # (74)
+    r23 = d3 / (k1 * k2) * (cos(s12 * k2) - cos(d1 * k1 - s12 * k2))  # (75)
     r24 = (d2 + d3) / (k1 * k2) * (cos(d1 * (k1 - k2)) - cos(d1 * k2))  # (76)
-    r25 = d3 / (k1 * k3) * (cos(d1 * k1 - s12 * k3) - cos(s12 * k3))    # (77)
+    r25 = d3 / (k1 * k3) * (cos(d1 * k1 - s12 * k3) - cos(s12 * k3))  # (77)
     r26 = d3 / (k2 * k3) * (cos(d1 * k2 - s12 * k3) - cos(s12 * (k2 - k3)))  # (78), R7
-    return (r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14,
-            r15, r16, r17, r18, r19, r20, r21, r22, r23, r24, r25, r26)
+    return (
+        r1,
+        r2,
+        r3,
+        r4,
+        r5,
+        r6,
+        r7,
+        r8,
+        r9,
+        r10,
+        r11,
+        r12,
+        r13,
+        r14,
+        r15,
+        r16,
+        r17,
+        r18,
+        r19,
+        r20,
+        r21,
+        r22,
+        r23,
+        r24,
+        r25,
+        r26,
+    )
 
 
 def _k_impl(d1, d2, d3, k1, k2, k3, m, cos, sin):
     """The 21 entries K_{qi qj} of Appendix A, eqs. (32)-(52), in K_ENTRY_NAMES order."""
-    (r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11, r12, r13, r14,
-     r15, r16, r17, r18, r19, r20, r21, r22, r23, r24, r25, r26) = _r_impl(
-        d1, d2, d3, k1, k2, k3, cos, sin)
+    (
+        r1,
+        r2,
+        r3,
+        r4,
+        r5,
+        r6,
+        r7,
+        r8,
+        r9,
+        r10,
+        r11,
+        r12,
+        r13,
+        r14,
+        r15,
+        r16,
+        r17,
+        r18,
+        r19,
+        r20,
+        r21,
+        r22,
+        r23,
+        r24,
+        r25,
+        r26,
+    ) = _r_impl(d1, d2, d3, k1, k2, k3, cos, sin)
     d = d1 + d2 + d3
     s12 = d1 + d2
     md = m / d
@@ -432,19 +503,10 @@ def _k_impl(d1, d2, d3, k1, k2, k3, m, cos, sin):
     K_d3d3 = m / (d * k3**2) * r22
     # (44)
     K_d3k1 = md * (
-        d1 / k3**3 * r7
-        - r10 / k1
-        - r16 / k1
-        + r25 / k1
-        + d1 * (1 / k1 - 1 / k3) * (r14 - d3 / k3 * sin(s12 * k3))
+        d1 / k3**3 * r7 - r10 / k1 - r16 / k1 + r25 / k1 + d1 * (1 / k1 - 1 / k3) * (r14 - d3 / k3 * sin(s12 * k3))
     )
     # (45)
-    K_d3k2 = md * (
-        d2 / k3**3 * r7
-        - r26 / k2
-        + r11 / k2
-        + d2 * (1 / k2 - 1 / k3) * (r14 - d3 / k3 * sin(s12 * k3))
-    )
+    K_d3k2 = md * (d2 / k3**3 * r7 - r26 / k2 + r11 / k2 + d2 * (1 / k2 - 1 / k3) * (r14 - d3 / k3 * sin(s12 * k3)))
     # (46)  [R4: prefactor m/(d kappa2^3) read as m/(d kappa3^3)]
     K_d3k3 = m / (d * k3**3) * (-r3 - 2 * r22)
     # (47)  [R5: r24 coefficient; R6: last bracket]
@@ -458,8 +520,8 @@ def _k_impl(d1, d2, d3, k1, k2, k3, m, cos, sin):
         + r1 / k1**4
         + r20 / k1**4
         + d1 / k1**2 * (d2 / k2 + d3 / k3 - (d2 + d3) / k1) * sin(d1 * k1)
-        + d1**2 * (d2 / k2**2 - d2 / (k1 * k2) - d3 / (k1 * k3) + d3 / k3**2
-                   + (d3 + d2) / (2 * k1**2) + d1 / (6 * k1**2))
+        + d1**2
+        * (d2 / k2**2 - d2 / (k1 * k2) - d3 / (k1 * k3) + d3 / k3**2 + (d3 + d2) / (2 * k1**2) + d1 / (6 * k1**2))
     )
     # (48)
     K_k1k2 = md * (
@@ -515,12 +577,29 @@ def _k_impl(d1, d2, d3, k1, k2, k3, m, cos, sin):
     # (52)
     K_k3k3 = m / (d * k3**2) * (r3 / k3**2 + d3**3 / 6 + r22 / k3**2)
 
-    return (K_d1d1, K_d1d2, K_d1d3, K_d1k1, K_d1k2, K_d1k3,
-            K_d2d2, K_d2d3, K_d2k1, K_d2k2, K_d2k3,
-            K_d3d3, K_d3k1, K_d3k2, K_d3k3,
-            K_k1k1, K_k1k2, K_k1k3,
-            K_k2k2, K_k2k3,
-            K_k3k3)
+    return (
+        K_d1d1,
+        K_d1d2,
+        K_d1d3,
+        K_d1k1,
+        K_d1k2,
+        K_d1k3,
+        K_d2d2,
+        K_d2d3,
+        K_d2k1,
+        K_d2k2,
+        K_d2k3,
+        K_d3d3,
+        K_d3k1,
+        K_d3k2,
+        K_d3k3,
+        K_k1k1,
+        K_k1k2,
+        K_k1k3,
+        K_k2k2,
+        K_k2k3,
+        K_k3k3,
+    )
 
 
 def _mass(params):
@@ -602,64 +681,47 @@ def mass_matrix(q, params):
 # Appendix B, eqs. (79)-(114), exactly as printed.  A term "+A/x*y" means
 # "+ dK_A/dx * y-dot", with A an Appendix A entry name (K_ENTRY_NAMES).
 _V_TABLE = {
-    (1, 1): "+d1d1/d1*d1 +d1d1/d2*d2 +d1d1/d3*d3 +d1d1/k1*k1",                       # (79)
-    (1, 2): "+d1d2/d2*d2 -d2d2/d1*d2 +d1d1/d2*d1 +d1d2/d3*d3 +d1d2/k1*k1 +d1d2/k2*k2 "
-            "-d2k1/d1*k1 -d2k2/d1*k2",                                                 # (80)
+    (1, 1): "+d1d1/d1*d1 +d1d1/d2*d2 +d1d1/d3*d3 +d1d1/k1*k1",  # (79)
+    (1, 2): "+d1d2/d2*d2 -d2d2/d1*d2 +d1d1/d2*d1 +d1d2/d3*d3 +d1d2/k1*k1 +d1d2/k2*k2 -d2k1/d1*k1 -d2k2/d1*k2",  # (80)
     (1, 3): "+d1d3/d3*d3 -d3d3/d1*d3 +d1d1/d3*d1 +d1d3/d2*d2 -d2d3/d1*d2 +d1d3/k1*k1 "
-            "+d1d3/k3*k3 -d3k1/d1*k1 -d3k2/d1*k2",                                     # (81)
-    (1, 4): "+d1k1/k1*k1 -k1k1/d1*k1 +d1d1/k1*d1 +d1k1/d2*d2 +d1k1/d3*d3 +d1k1/k2*k2 "
-            "+d1k1/k3*k3 -k1k3/d1*k3",                                                 # (82)
-    (1, 5): "+d1k2/k2*k2 -k2k2/d1*k2 +d1k2/d2*d2 +d1k2/d3*d3 +d1k2/k1*k1 +d1k2/k3*k3 "
-            "-k1k2/d1*k1 -k2k3/d1*k3",                                                 # (83)
-    (1, 6): "+d1k3/k3*k3 -k3k3/d1*k3 +d1k3/d2*d2 +d1k3/d3*d3 +d1k3/k1*k1 -d2k3/d1*d2 "
-            "-d3k3/d1*d3",                                                             # (84)
-    (2, 1): "+d1d2/d1*d1 -d1d1/d2*d1 +d2d2/d1*d2 +d2k1/d1*k1 +d2k2/d1*k2",            # (85)
-    (2, 2): "+d2d2/d1*d1 +d2d2/d2*d2 +d2d2/d3*d3 +d2d2/k2*k2",                        # (86)
+    "+d1d3/k3*k3 -d3k1/d1*k1 -d3k2/d1*k2",  # (81)
+    (1, 4): "+d1k1/k1*k1 -k1k1/d1*k1 +d1d1/k1*d1 +d1k1/d2*d2 +d1k1/d3*d3 +d1k1/k2*k2 +d1k1/k3*k3 -k1k3/d1*k3",  # (82)
+    (1, 5): "+d1k2/k2*k2 -k2k2/d1*k2 +d1k2/d2*d2 +d1k2/d3*d3 +d1k2/k1*k1 +d1k2/k3*k3 -k1k2/d1*k1 -k2k3/d1*k3",  # (83)
+    (1, 6): "+d1k3/k3*k3 -k3k3/d1*k3 +d1k3/d2*d2 +d1k3/d3*d3 +d1k3/k1*k1 -d2k3/d1*d2 -d3k3/d1*d3",  # (84)
+    (2, 1): "+d1d2/d1*d1 -d1d1/d2*d1 +d2d2/d1*d2 +d2k1/d1*k1 +d2k2/d1*k2",  # (85)
+    (2, 2): "+d2d2/d1*d1 +d2d2/d2*d2 +d2d2/d3*d3 +d2d2/k2*k2",  # (86)
     (2, 3): "+d2d3/d3*d3 -d3d3/d2*d3 +d2d2/d3*d2 +d1d2/d3*d1 +d2d3/d1*d1 -d1d3/d2*d1 "
-            "+d2d3/k2*k2 +d2d3/k3*k3 -d3k1/d2*k1 -d3k2/d2*k2 -d3k3/d2*k3",             # (87)
-    (2, 4): "+d2k1/k1*k1 -k1k1/d2*k1 +d2k1/d3*d3 +d2k1/k2*k2 +d2k1/k3*k3 +d1d2/k1*d1 "
-            "-d1k1/d2*d1 -k1k2/d2*k2",                                                 # (88)
-    (2, 5): "+d2k2/k2*k2 -k2k2/d2*k2 +d2d2/k2*d2 +d2k2/d3*d3 +d2k2/k3*k3 +d1d2/k2*d1 "
-            "-d1k2/d2*d1",                                                             # (89)
-    (2, 6): "+d2k3/k3*k3 -k3k3/d2*k3 +d2k3/d1*d1 +d2k3/d3*d3 +d2k3/k2*k2 -d1k3/d2*d1 "
-            "-k1k3/d2*k1 -k2k3/d2*k2",                                                 # (90)
+    "+d2d3/k2*k2 +d2d3/k3*k3 -d3k1/d2*k1 -d3k2/d2*k2 -d3k3/d2*k3",  # (87)
+    (2, 4): "+d2k1/k1*k1 -k1k1/d2*k1 +d2k1/d3*d3 +d2k1/k2*k2 +d2k1/k3*k3 +d1d2/k1*d1 -d1k1/d2*d1 -k1k2/d2*k2",  # (88)
+    (2, 5): "+d2k2/k2*k2 -k2k2/d2*k2 +d2d2/k2*d2 +d2k2/d3*d3 +d2k2/k3*k3 +d1d2/k2*d1 -d1k2/d2*d1",  # (89)
+    (2, 6): "+d2k3/k3*k3 -k3k3/d2*k3 +d2k3/d1*d1 +d2k3/d3*d3 +d2k3/k2*k2 -d1k3/d2*d1 -k1k3/d2*k1 -k2k3/d2*k2",  # (90)
     (3, 1): "+d1d3/d1*d1 -d1d1/d3*d1 +d3d3/d1*d3 +d2d3/d1*d2 +d3k1/d1*k1 +d3k2/d1*k2",  # (91)
-    (3, 2): "+d2d3/d2*d2 -d2d2/d3*d2 +d3d3/d2*d3 +d1d3/d2*d1 -d1d2/d3*d1 +d3k1/d2*k1 "
-            "+d3k2/d2*k2 +d3k3/d2*k3",                                                 # (92)
-    (3, 3): "+d3d3/d1*d1 +d3d3/d2*d2 +d3d3/d3*d3 +d3d3/k3*k3",                        # (93)
-    (3, 4): "+d3k1/k1*k1 -k1k1/d3*k1 +d3k1/k3*k3 +d1d3/k1*d1 -d1k1/d3*d1 -d2k1/d3*d2 "
-            "-k1k2/d3*k2",                                                             # (94)
-    (3, 5): "+d3k2/k2*k2 -k2k2/d3*k2 +d3k2/k3*k3 -d1k2/d3*d1 +d2d3/k2*d2 -d2k2/d3*d2 "
-            "-k2k3/d3*k3",                                                             # (95)
+    (3, 2): "+d2d3/d2*d2 -d2d2/d3*d2 +d3d3/d2*d3 +d1d3/d2*d1 -d1d2/d3*d1 +d3k1/d2*k1 +d3k2/d2*k2 +d3k3/d2*k3",  # (92)
+    (3, 3): "+d3d3/d1*d1 +d3d3/d2*d2 +d3d3/d3*d3 +d3d3/k3*k3",  # (93)
+    (3, 4): "+d3k1/k1*k1 -k1k1/d3*k1 +d3k1/k3*k3 +d1d3/k1*d1 -d1k1/d3*d1 -d2k1/d3*d2 -k1k2/d3*k2",  # (94)
+    (3, 5): "+d3k2/k2*k2 -k2k2/d3*k2 +d3k2/k3*k3 -d1k2/d3*d1 +d2d3/k2*d2 -d2k2/d3*d2 -k2k3/d3*k3",  # (95)
     (3, 6): "+d3k3/k3*k3 -k3k3/d3*k3 +d3d3/k3*d3 +d3k3/d1*d1 +d1d3/k3*d1 -d1k3/d3*d1 "
-            "+d2d3/k3*d2 -d2k3/d3*d2 -k1k3/d3*k1",                                     # (96)
-    (4, 1): "+d1k1/d1*d1 -d1d1/k1*d1 +k1k1/d1*k1 +k1k3/d1*k3",                        # (97)
+    "+d2d3/k3*d2 -d2k3/d3*d2 -k1k3/d3*k1",  # (96)
+    (4, 1): "+d1k1/d1*d1 -d1d1/k1*d1 +k1k1/d1*k1 +k1k3/d1*k3",  # (97)
     (4, 2): "+d2k1/d2*d2 +k1k1/d2*k1 -d1d2/k1*d1 +d1k1/d2*d1 +d2k1/d1*d1 +k1k2/d2*k2",  # (98)
-    (4, 3): "+d3k1/d3*d3 +k1k1/d3*k1 -d1d3/k1*d1 +d1k1/d3*d1 +d2k1/d3*d2 +d3k1/d1*d1 "
-            "+d3k1/d2*d2 +k1k2/d3*k2",                                                 # (99)
+    (4, 3): "+d3k1/d3*d3 +k1k1/d3*k1 -d1d3/k1*d1 +d1k1/d3*d1 +d2k1/d3*d2 +d3k1/d1*d1 +d3k1/d2*d2 +k1k2/d3*k2",  # (99)
     (4, 4): "+k1k1/d1*d1 +k1k1/d2*d2 +k1k1/d3*d3 +k1k1/k1*k1 +k1k1/k2*k2 +k1k1/k3*k3",  # (100)
-    (4, 5): "+k1k2/k2*k2 +k1k1/k2*k1 +k1k2/k3*k3 +k1k2/d1*d1 +d1k1/k2*d1 -d1k2/k1*d1 "
-            "+d2k1/k2*d2",                                                             # (101)
-    (4, 6): "+k1k3/k3*k3 +k1k1/k3*k1 +k1k3/d2*d2 +k1k3/d3*d3 +d1k1/k3*d1 -d1k3/k1*d1 "
-            "+d2k1/k3*d2 +d3k1/k3*d3",                                                 # (102)
-    (5, 1): "+d1k2/d1*d1 +k2k2/d1*k2 +k1k2/d1*k1 +k2k3/d1*k3",                        # (103)
+    (4, 5): "+k1k2/k2*k2 +k1k1/k2*k1 +k1k2/k3*k3 +k1k2/d1*d1 +d1k1/k2*d1 -d1k2/k1*d1 +d2k1/k2*d2",  # (101)
+    (4, 6): "+k1k3/k3*k3 +k1k1/k3*k1 +k1k3/d2*d2 +k1k3/d3*d3 +d1k1/k3*d1 -d1k3/k1*d1 +d2k1/k3*d2 +d3k1/k3*d3",  # (102)
+    (5, 1): "+d1k2/d1*d1 +k2k2/d1*k2 +k1k2/d1*k1 +k2k3/d1*k3",  # (103)
     (5, 2): "+d2k2/d2*d2 -d2d2/k2*d2 +k2k2/d2*k2 -d1d2/k2*d1 +d1k2/d2*d1 +d2k2/d1*d1",  # (104)
-    (5, 3): "+d3k2/d3*d3 +k2k2/d3*k2 +d1k2/d3*d1 -d2d3/k2*d2 +d2k2/d3*d2 +d3k2/d1*d1 "
-            "+d3k2/d2*d2 +k2k3/d3*k3",                                                 # (105)
-    (5, 4): "+k1k2/k1*k1 -k1k1/k2*k1 -d1k1/k2*d1 +d1k2/k1*d1 -d2k1/k2*d2 +k1k2/d2*d2 "
-            "+k1k2/d3*d3",                                                             # (106)
-    (5, 5): "+k2k2/d1*d1 +k2k2/d2*d2 +k2k2/d3*d3 +k2k2/k2*k2 +k2k2/k3*k3",           # (107), R8
-    (5, 6): "+k2k3/k3*k3 +k2k2/k3*k2 +k1k2/k3*k1 +k2k3/d2*d2 +d1k2/k3*d1 +d2k2/k3*d2 "
-            "-d2k3/k2*d2 +d3k2/k3*d3",                                                 # (108)
-    (6, 1): "+d1k3/d1*d1 +k3k3/d1*k3 +d2k3/d1*d2 +d3k3/d1*d3",                        # (109)
-    (6, 2): "+d2k3/d2*d2 +k3k3/d2*k3 +d1k3/d2*d1 +k1k3/d2*k1 +k2k3/d2*k2",            # (110)
+    (5, 3): "+d3k2/d3*d3 +k2k2/d3*k2 +d1k2/d3*d1 -d2d3/k2*d2 +d2k2/d3*d2 +d3k2/d1*d1 +d3k2/d2*d2 +k2k3/d3*k3",  # (105)
+    (5, 4): "+k1k2/k1*k1 -k1k1/k2*k1 -d1k1/k2*d1 +d1k2/k1*d1 -d2k1/k2*d2 +k1k2/d2*d2 +k1k2/d3*d3",  # (106)
+    (5, 5): "+k2k2/d1*d1 +k2k2/d2*d2 +k2k2/d3*d3 +k2k2/k2*k2 +k2k2/k3*k3",  # (107), R8
+    (5, 6): "+k2k3/k3*k3 +k2k2/k3*k2 +k1k2/k3*k1 +k2k3/d2*d2 +d1k2/k3*d1 +d2k2/k3*d2 -d2k3/k2*d2 +d3k2/k3*d3",  # (108)
+    (6, 1): "+d1k3/d1*d1 +k3k3/d1*k3 +d2k3/d1*d2 +d3k3/d1*d3",  # (109)
+    (6, 2): "+d2k3/d2*d2 +k3k3/d2*k3 +d1k3/d2*d1 +k1k3/d2*k1 +k2k3/d2*k2",  # (110)
     (6, 3): "+d3k3/d3*d3 -d3d3/k3*d3 +k3k3/d3*k3 -d1d3/k3*d1 +d1k3/d3*d1 -d2d3/k3*d2 "
-            "+d2k3/d3*d2 +d3k3/d2*d2 +k1k3/d3*k1",                                     # (111)
-    (6, 4): "+k1k3/k1*k1 -k1k1/k3*k1 -d1k1/k3*d1 +d1k3/k1*d1 -d2k1/k3*d2 -d3k1/k3*d3 "
-            "+k1k3/d1*d1",                                                             # (112)
+    "+d2k3/d3*d2 +d3k3/d2*d2 +k1k3/d3*k1",  # (111)
+    (6, 4): "+k1k3/k1*k1 -k1k1/k3*k1 -d1k1/k3*d1 +d1k3/k1*d1 -d2k1/k3*d2 -d3k1/k3*d3 +k1k3/d1*d1",  # (112)
     (6, 5): "+k2k3/k2*k2 -k2k2/k3*k2 -k1k2/k3*k1 -d1k2/k3*d1 -d2k2/k3*d2 +d2k3/k2*d2 "
-            "-d3k2/k3*d3 +k2k3/d1*d1 +k2k3/d3*d3",                                     # (113)
-    (6, 6): "+k3k3/d1*d1 +k3k3/d2*d2 +k3k3/d3*d3 +k3k3/k3*k3",                        # (114)
+    "-d3k2/k3*d3 +k2k3/d1*d1 +k2k3/d3*d3",  # (113)
+    (6, 6): "+k3k3/d1*d1 +k3k3/d2*d2 +k3k3/d3*d3 +k3k3/k3*k3",  # (114)
 }
 
 

@@ -54,21 +54,48 @@ DEG = math.pi / 180.0
 
 # Tables 5.2–5.4 as printed (angles converted from degrees).
 PAPER_PARAMS = {
-    "L1": 1.0, "L2": 1.0, "L3": 1.0, "L4": 1.0, "L5": 1.5,
-    "d0": 1.8, "g5": 0.75, "d5": 0.8, "alpha": 20.0 * DEG, "beta": 7.0 * DEG,
-    "m1L": 10.0, "m2L": 10.0, "m3L": 10.0, "m4L": 10.0, "m5L": 15.0,
-    "m1A": 1.2, "m2A": 1.2, "m3A": 1.2,
-    "I1r": 7.0e-5, "I2r": 8.0e-5, "I3r": 9.0e-5,
-    "r1": 100.0, "r2": 100.0, "r3": 100.0,
-    "D1": 0.0355, "D2": 0.0379, "D3": 0.0402, "D4": 0.0200, "D5": 0.0200, "D6": 0.0200,
-    "Dr1": 0.0003, "Dr2": 0.0003, "Dr3": 0.0003,
-    "K1": 5000.0, "K2": 5000.0, "K3": 5000.0,
+    "L1": 1.0,
+    "L2": 1.0,
+    "L3": 1.0,
+    "L4": 1.0,
+    "L5": 1.5,
+    "d0": 1.8,
+    "g5": 0.75,
+    "d5": 0.8,
+    "alpha": 20.0 * DEG,
+    "beta": 7.0 * DEG,
+    "m1L": 10.0,
+    "m2L": 10.0,
+    "m3L": 10.0,
+    "m4L": 10.0,
+    "m5L": 15.0,
+    "m1A": 1.2,
+    "m2A": 1.2,
+    "m3A": 1.2,
+    "I1r": 7.0e-5,
+    "I2r": 8.0e-5,
+    "I3r": 9.0e-5,
+    "r1": 100.0,
+    "r2": 100.0,
+    "r3": 100.0,
+    "D1": 0.0355,
+    "D2": 0.0379,
+    "D3": 0.0402,
+    "D4": 0.0200,
+    "D5": 0.0200,
+    "D6": 0.0200,
+    "Dr1": 0.0003,
+    "Dr2": 0.0003,
+    "Dr3": 0.0003,
+    "K1": 5000.0,
+    "K2": 5000.0,
+    "K3": 5000.0,
 }
 
 # Eqs 5.157–5.164: initial configuration (deg and m as printed, converted).
 INITIAL_ACTIVE_DEG = (135.0, 75.0, -90.0)
 INITIAL_PASSIVE_DEG = (51.91, -31.46)
-INITIAL_TASK = (0.6668, 1.8563, 0.2364)          # x1 (m), x2 (m), x3 (rad)
+INITIAL_TASK = (0.6668, 1.8563, 0.2364)  # x1 (m), x2 (m), x3 (rad)
 INITIAL_TASK_X3_DEG = 13.55
 # Eqs 5.169–5.174: initial torques after speed reduction (N·m) and rotor angles (rad, deg).
 INITIAL_TORQUES = (-128.51, 50.81, 69.34)
@@ -83,12 +110,36 @@ MODEL_ERROR = 0.10
 # Table 5.5 (steady-state errors x1, x2 in m, x3 in deg; peak motor torques T^a in N·m;
 # peak deflections θi − φi in deg). None where the table prints "-".
 TABLE_5_5 = {
-    (30.0, "CT-1"): {"ss_error": None, "peak_torque_motor": (12.23, -4.61, 3.21), "peak_deflection_deg": (-15.79, 5.64, -4.07)},
-    (30.0, "CT-2"): {"ss_error": (4.51e-4, 5.24e-4, 1.65e-1), "peak_torque_motor": (16.91, -5.93, 3.76), "peak_deflection_deg": (-22.16, 7.56, -4.82)},
-    (30.0, "CT-3"): {"ss_error": (8.79e-5, 4.65e-5, 1.22e-2), "peak_torque_motor": (45.49, -13.09, 5.35), "peak_deflection_deg": (-64.75, 21.26, -7.29)},
-    (50.0, "CT-1"): {"ss_error": None, "peak_torque_motor": (-52.25, 15.72, -9.39), "peak_deflection_deg": (42.13, 11.59, 6.34)},
-    (50.0, "CT-2"): {"ss_error": (5.45e-5, 3.16e-4, 1.56e-2), "peak_torque_motor": (-52.53, 15.78, -9.33), "peak_deflection_deg": (-46.79, 13.45, 6.55)},
-    (50.0, "CT-3"): {"ss_error": (2.63e-5, 2.20e-5, 1.01e-3), "peak_torque_motor": (-177.40, 53.24, -32.21), "peak_deflection_deg": (-147.90, 47.08, 16.01)},
+    (30.0, "CT-1"): {
+        "ss_error": None,
+        "peak_torque_motor": (12.23, -4.61, 3.21),
+        "peak_deflection_deg": (-15.79, 5.64, -4.07),
+    },
+    (30.0, "CT-2"): {
+        "ss_error": (4.51e-4, 5.24e-4, 1.65e-1),
+        "peak_torque_motor": (16.91, -5.93, 3.76),
+        "peak_deflection_deg": (-22.16, 7.56, -4.82),
+    },
+    (30.0, "CT-3"): {
+        "ss_error": (8.79e-5, 4.65e-5, 1.22e-2),
+        "peak_torque_motor": (45.49, -13.09, 5.35),
+        "peak_deflection_deg": (-64.75, 21.26, -7.29),
+    },
+    (50.0, "CT-1"): {
+        "ss_error": None,
+        "peak_torque_motor": (-52.25, 15.72, -9.39),
+        "peak_deflection_deg": (42.13, 11.59, 6.34),
+    },
+    (50.0, "CT-2"): {
+        "ss_error": (5.45e-5, 3.16e-4, 1.56e-2),
+        "peak_torque_motor": (-52.53, 15.78, -9.33),
+        "peak_deflection_deg": (-46.79, 13.45, 6.55),
+    },
+    (50.0, "CT-3"): {
+        "ss_error": (2.63e-5, 2.20e-5, 1.01e-3),
+        "peak_torque_motor": (-177.40, 53.24, -32.21),
+        "peak_deflection_deg": (-147.90, 47.08, 16.01),
+    },
 }
 
 
@@ -96,9 +147,19 @@ TABLE_5_5 = {
 ITAE_WITHOUT_INTEGRAL = (2.1, 3.4, 2.7, 1.0)
 ITAE_WITH_INTEGRAL = (2.8, 5.0, 5.5, 3.4, 1.0)
 # Eqs 3.41–3.45: printed poles / ω_o.
-ITAE_POLES_4 = (complex(-0.4240, 1.2630), complex(-0.4240, -1.2630), complex(-0.6260, 0.4141), complex(-0.6260, -0.4141))
-ITAE_POLES_5 = (complex(-0.3764, 1.2920), complex(-0.3764, -1.2920), complex(-0.8955, 0.0),
-                complex(-0.5758, 0.5339), complex(-0.5758, -0.5339))
+ITAE_POLES_4 = (
+    complex(-0.4240, 1.2630),
+    complex(-0.4240, -1.2630),
+    complex(-0.6260, 0.4141),
+    complex(-0.6260, -0.4141),
+)
+ITAE_POLES_5 = (
+    complex(-0.3764, 1.2920),
+    complex(-0.3764, -1.2920),
+    complex(-0.8955, 0.0),
+    complex(-0.5758, 0.5339),
+    complex(-0.5758, -0.5339),
+)
 
 
 def itae_gains(omega_o: float, integral: bool):
@@ -120,11 +181,28 @@ def mass_matrix(theta, p):
     L1, L2, L3, L4, g5, b = p["L1"], p["L2"], p["L3"], p["L4"], p["g5"], p["beta"]
     c3, c4, c35b, c5b = jnp.cos(t3), jnp.cos(t4), jnp.cos(t3 + t5 + b), jnp.cos(t5 + b)
     J5 = m5 * g5**2 + I5
-    M11 = ((m1 * L1**2 / 4 + I1) + m3 * L1**2 + m3 * L1 * L3 * c3 + (m3 * L3**2 / 4 + I3)
-           + m5 * L1**2 + m5 * L3**2 + J5 + 2 * m5 * L1 * L3 * c3 + 2 * m5 * L1 * g5 * c35b
-           + 2 * m5 * L3 * g5 * c5b + (p["m3A"] * L1**2 + p["I3r"]))
-    M13 = (0.5 * m3 * L1 * L3 * c3 + (m3 * L3**2 / 4 + I3) + m5 * L3**2 + J5 + m5 * L1 * L3 * c3
-           + m5 * L1 * g5 * c35b + 2 * m5 * L3 * g5 * c5b)
+    M11 = (
+        (m1 * L1**2 / 4 + I1)
+        + m3 * L1**2
+        + m3 * L1 * L3 * c3
+        + (m3 * L3**2 / 4 + I3)
+        + m5 * L1**2
+        + m5 * L3**2
+        + J5
+        + 2 * m5 * L1 * L3 * c3
+        + 2 * m5 * L1 * g5 * c35b
+        + 2 * m5 * L3 * g5 * c5b
+        + (p["m3A"] * L1**2 + p["I3r"])
+    )
+    M13 = (
+        0.5 * m3 * L1 * L3 * c3
+        + (m3 * L3**2 / 4 + I3)
+        + m5 * L3**2
+        + J5
+        + m5 * L1 * L3 * c3
+        + m5 * L1 * g5 * c35b
+        + 2 * m5 * L3 * g5 * c5b
+    )
     M15 = J5 + m5 * L1 * g5 * c35b + m5 * L3 * g5 * c5b
     M22 = (m2 * L2**2 / 4 + I2) + m4 * L2**2 + m4 * L2 * L4 * c4 + (m4 * L4**2 / 4 + I4)
     M24 = 0.5 * m4 * L2 * L4 * c4 + (m4 * L4**2 / 4 + I4)
@@ -133,13 +211,15 @@ def mass_matrix(theta, p):
     M44 = m4 * L4**2 / 4 + I4
     M55 = J5
     z = 0.0 * M11
-    return jnp.array([
-        [M11, z, M13, z, M15],
-        [z, M22, z, M24, z],
-        [M13, z, M33, z, M35],
-        [z, M24, z, M44, z],
-        [M15, z, M35, z, M55],
-    ])
+    return jnp.array(
+        [
+            [M11, z, M13, z, M15],
+            [z, M22, z, M24, z],
+            [M13, z, M33, z, M35],
+            [z, M24, z, M44, z],
+            [M15, z, M35, z, M55],
+        ]
+    )
 
 
 def rotor_inertias(p):
@@ -155,9 +235,13 @@ def potential_gradient(theta, phi, p):
     L1, L2, L3, L4, g5 = p["L1"], p["L2"], p["L3"], p["L4"], p["g5"]
     K = (p["K1"], p["K2"], p["K3"])
     d = [phi[0] - t1, phi[1] - t2, phi[2] - t3]
-    dU1 = (m1 * g * L1 / 2 * jnp.cos(t1) + m3 * g * (L1 * jnp.cos(t1) + L3 / 2 * jnp.cos(t13))
-           + m5 * g * (L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b))
-           - K[0] * d[0] + m3A * g * L1 * jnp.cos(t1))
+    dU1 = (
+        m1 * g * L1 / 2 * jnp.cos(t1)
+        + m3 * g * (L1 * jnp.cos(t1) + L3 / 2 * jnp.cos(t13))
+        + m5 * g * (L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b))
+        - K[0] * d[0]
+        + m3A * g * L1 * jnp.cos(t1)
+    )
     dU2 = m2 * g * (L2 / 2 * jnp.cos(t2)) + m4 * g * (L2 * jnp.cos(t2) + L4 / 2 * jnp.cos(t24)) - K[1] * d[1]
     dU3 = m3 * g * (L3 / 2 * jnp.cos(t13)) + m5 * g * (L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b)) - K[2] * d[2]
     dU4 = m2 * g * (L2 / 2 * jnp.cos(t2)) + m4 * g * (L2 * jnp.cos(t2) + L4 / 2 * jnp.cos(t24))  # eq 5.68
@@ -173,19 +257,34 @@ def q_vector(theta, thetad, p):
     m1, m2, m3, m4, m5, m3A = p["m1L"], p["m2L"], p["m3L"], p["m4L"], p["m5L"], p["m3A"]
     L1, L2, L3, L4, g5 = p["L1"], p["L2"], p["L3"], p["L4"], p["g5"]
     s3, s4, s35b, s5b = jnp.sin(t3), jnp.sin(t4), jnp.sin(t3 + t5 + b), jnp.sin(t5 + b)
-    Q1 = (m1 * g * L1 / 2 * jnp.cos(t1) + m3 * g * (L1 * jnp.cos(t1) + L3 / 2 * jnp.cos(t13))
-          + m5 * g * (L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b)) + m3A * g * L1 * jnp.cos(t1))
+    Q1 = (
+        m1 * g * L1 / 2 * jnp.cos(t1)
+        + m3 * g * (L1 * jnp.cos(t1) + L3 / 2 * jnp.cos(t13))
+        + m5 * g * (L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b))
+        + m3A * g * L1 * jnp.cos(t1)
+    )
     Q2 = m2 * g * (L2 / 2 * jnp.cos(t2)) + m4 * g * (L2 * jnp.cos(t2) + L4 / 2 * jnp.cos(t24))
-    Q3 = (0.5 * w1**2 * (m3 * L1 * L3 * s3 + 2 * m5 * L1 * L3 * s3 + 2 * m5 * L1 * g5 * s35b)
-          + w1 * w3 * (0.5 * m3 * L1 * L3 * s3 + m5 * L1 * L3 * s3 + m5 * L1 * g5 * s35b)
-          + w1 * w5 * (m5 * L1 * g5 * s35b)
-          + m3 * g * (L3 / 2 * jnp.cos(t13)) + m5 * g * (L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b)))
-    Q4 = (0.5 * w2**2 * m4 * L2 * L4 * s4 + w2 * w4 * 0.5 * m4 * L2 * L4 * s4
-          + m2 * g * (L2 / 2 * jnp.cos(t2)) + m4 * g * (L2 * jnp.cos(t2) + L4 / 2 * jnp.cos(t24)))
-    Q5 = (w1**2 * (m5 * L1 * g5 * s35b + m5 * L3 * g5 * s5b) + w3**2 * m5 * L3 * g5 * s5b
-          + w1 * w3 * (m5 * L1 * g5 * s35b + 2 * m5 * L3 * g5 * s5b)
-          + w1 * w5 * (m5 * L1 * g5 * s35b + m5 * L3 * g5 * s5b) + w3 * w5 * m5 * L3 * g5 * s5b
-          + m5 * g * (g5 * jnp.cos(t135 + b)))
+    Q3 = (
+        0.5 * w1**2 * (m3 * L1 * L3 * s3 + 2 * m5 * L1 * L3 * s3 + 2 * m5 * L1 * g5 * s35b)
+        + w1 * w3 * (0.5 * m3 * L1 * L3 * s3 + m5 * L1 * L3 * s3 + m5 * L1 * g5 * s35b)
+        + w1 * w5 * (m5 * L1 * g5 * s35b)
+        + m3 * g * (L3 / 2 * jnp.cos(t13))
+        + m5 * g * (L3 * jnp.cos(t13) + g5 * jnp.cos(t135 + b))
+    )
+    Q4 = (
+        0.5 * w2**2 * m4 * L2 * L4 * s4
+        + w2 * w4 * 0.5 * m4 * L2 * L4 * s4
+        + m2 * g * (L2 / 2 * jnp.cos(t2))
+        + m4 * g * (L2 * jnp.cos(t2) + L4 / 2 * jnp.cos(t24))
+    )
+    Q5 = (
+        w1**2 * (m5 * L1 * g5 * s35b + m5 * L3 * g5 * s5b)
+        + w3**2 * m5 * L3 * g5 * s5b
+        + w1 * w3 * (m5 * L1 * g5 * s35b + 2 * m5 * L3 * g5 * s5b)
+        + w1 * w5 * (m5 * L1 * g5 * s35b + m5 * L3 * g5 * s5b)
+        + w3 * w5 * m5 * L3 * g5 * s5b
+        + m5 * g * (g5 * jnp.cos(t135 + b))
+    )
     return jnp.stack([Q1, Q2, Q3, Q4, Q5])
 
 
@@ -194,22 +293,30 @@ def dissipation_forces(thetad, phid, p):
     D = [p[f"D{i}"] for i in range(1, 7)]
     Dr = [p["Dr1"] * p["r1"] ** 2, p["Dr2"] * p["r2"] ** 2, p["Dr3"] * p["r3"] ** 2]
     rel = [thetad[i] - phid[i] for i in range(3)]
-    return jnp.stack([
-        D[0] * rel[0], D[1] * rel[1], D[2] * rel[2],
-        (D[3] + D[5]) * thetad[3] - D[5] * thetad[4],
-        -D[5] * thetad[3] + (D[4] + D[5]) * thetad[4],
-        -D[0] * rel[0] + Dr[0] * phid[0], -D[1] * rel[1] + Dr[1] * phid[1], -D[2] * rel[2] + Dr[2] * phid[2],
-    ])
+    return jnp.stack(
+        [
+            D[0] * rel[0],
+            D[1] * rel[1],
+            D[2] * rel[2],
+            (D[3] + D[5]) * thetad[3] - D[5] * thetad[4],
+            -D[5] * thetad[3] + (D[4] + D[5]) * thetad[4],
+            -D[0] * rel[0] + Dr[0] * phid[0],
+            -D[1] * rel[1] + Dr[1] * phid[1],
+            -D[2] * rel[2] + Dr[2] * phid[2],
+        ]
+    )
 
 
 def constraints(theta, p):
     """Eqs 5.86–5.87: loop closure ψ(θ) (2,), m."""
     t1, t2, t3, t4, t5, t13, t24, t135 = _angles(theta)
     L1, L2, L3, L4, L5 = p["L1"], p["L2"], p["L3"], p["L4"], p["L5"]
-    return jnp.stack([
-        L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + L5 * jnp.cos(t135) - L2 * jnp.cos(t2) - L4 * jnp.cos(t24) - p["d0"],
-        L1 * jnp.sin(t1) + L3 * jnp.sin(t13) + L5 * jnp.sin(t135) - L2 * jnp.sin(t2) - L4 * jnp.sin(t24),
-    ])
+    return jnp.stack(
+        [
+            L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + L5 * jnp.cos(t135) - L2 * jnp.cos(t2) - L4 * jnp.cos(t24) - p["d0"],
+            L1 * jnp.sin(t1) + L3 * jnp.sin(t13) + L5 * jnp.sin(t135) - L2 * jnp.sin(t2) - L4 * jnp.sin(t24),
+        ]
+    )
 
 
 def constraint_jacobian(theta, p):
@@ -218,21 +325,25 @@ def constraint_jacobian(theta, p):
     L1, L2, L3, L4, L5 = p["L1"], p["L2"], p["L3"], p["L4"], p["L5"]
     s1, s13, s135, s2, s24 = jnp.sin(t1), jnp.sin(t13), jnp.sin(t135), jnp.sin(t2), jnp.sin(t24)
     c1, c13, c135, c2, c24 = jnp.cos(t1), jnp.cos(t13), jnp.cos(t135), jnp.cos(t2), jnp.cos(t24)
-    return jnp.array([
-        [-L1 * s1 - L3 * s13 - L5 * s135, L2 * s2 + L4 * s24, -L3 * s13 - L5 * s135, L4 * s24, -L5 * s135],
-        [L1 * c1 + L3 * c13 + L5 * c135, -L2 * c2 - L4 * c24, L3 * c13 + L5 * c135, -L4 * c24, L5 * c135],
-    ])
+    return jnp.array(
+        [
+            [-L1 * s1 - L3 * s13 - L5 * s135, L2 * s2 + L4 * s24, -L3 * s13 - L5 * s135, L4 * s24, -L5 * s135],
+            [L1 * c1 + L3 * c13 + L5 * c135, -L2 * c2 - L4 * c24, L3 * c13 + L5 * c135, -L4 * c24, L5 * c135],
+        ]
+    )
 
 
 def task_coordinates(theta, p):
     """Eqs 5.142–5.144: (x_p, y_p, σ) in m, m, rad."""
     t1, t2, t3, t4, t5, t13, t24, t135 = _angles(theta)
     L1, L3, d5, a = p["L1"], p["L3"], p["d5"], p["alpha"]
-    return jnp.stack([
-        L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + d5 * jnp.cos(t135 + a),
-        L1 * jnp.sin(t1) + L3 * jnp.sin(t13) + d5 * jnp.sin(t135 + a),
-        t135,
-    ])
+    return jnp.stack(
+        [
+            L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + d5 * jnp.cos(t135 + a),
+            L1 * jnp.sin(t1) + L3 * jnp.sin(t13) + d5 * jnp.sin(t135 + a),
+            t135,
+        ]
+    )
 
 
 def task_jacobian(theta, p):
@@ -241,11 +352,13 @@ def task_jacobian(theta, p):
     L1, L3, d5, a = p["L1"], p["L3"], p["d5"], p["alpha"]
     sa, ca = jnp.sin(t135 + a), jnp.cos(t135 + a)
     z = 0.0 * sa
-    return jnp.array([
-        [-L1 * jnp.sin(t1) - L3 * jnp.sin(t13) - d5 * sa, z, -L3 * jnp.sin(t13) - d5 * sa, z, -d5 * sa],
-        [L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + d5 * ca, z, L3 * jnp.cos(t13) + d5 * ca, z, d5 * ca],
-        [1.0 + z, z, 1.0 + z, z, 1.0 + z],
-    ])
+    return jnp.array(
+        [
+            [-L1 * jnp.sin(t1) - L3 * jnp.sin(t13) - d5 * sa, z, -L3 * jnp.sin(t13) - d5 * sa, z, -d5 * sa],
+            [L1 * jnp.cos(t1) + L3 * jnp.cos(t13) + d5 * ca, z, L3 * jnp.cos(t13) + d5 * ca, z, d5 * ca],
+            [1.0 + z, z, 1.0 + z, z, 1.0 + z],
+        ]
+    )
 
 
 def det_bu(theta, p):

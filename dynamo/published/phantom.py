@@ -112,39 +112,56 @@ __all__ = [
 MM = 1e-3  # metres per millimetre
 
 PARAM_NAMES = (
-    "l1", "l2", "l3", "l5", "l6",
-    "ma", "Iaxx", "Iayy", "Iazz",
-    "mc", "Icxx", "Icyy", "Iczz",
-    "mbe", "Ibexx", "Ibeyy", "Ibezz",
-    "mdf", "Idfxx", "Idfyy", "Idfzz",
-    "Ibaseyy", "g",
+    "l1",
+    "l2",
+    "l3",
+    "l5",
+    "l6",
+    "ma",
+    "Iaxx",
+    "Iayy",
+    "Iazz",
+    "mc",
+    "Icxx",
+    "Icyy",
+    "Iczz",
+    "mbe",
+    "Ibexx",
+    "Ibeyy",
+    "Ibezz",
+    "mdf",
+    "Idfxx",
+    "Idfyy",
+    "Idfzz",
+    "Ibaseyy",
+    "g",
 )
 
 #: Published values (SI) from the equation section, eqs (29)-(75); g from listing.
 PAPER_PARAMS: "dict[str, float]" = {
-    "l1": 0.215,            # (29) m
-    "l2": 0.170,            # (30) m
-    "l3": 0.0325,           # (31) m
-    "l5": -36.8 * MM,       # (63) printed "l5 = -36.8mm"
-    "l6": 52.7 * MM,        # (73) printed "l6 = 52.7mm"
-    "ma": 0.0202,           # (38) kg
-    "Iaxx": 0.4864e-4,      # (40) kg m^2
-    "Iayy": 0.001843e-4,    # (41)
-    "Iazz": 0.4864e-4,      # (42)
-    "mc": 0.0249,           # (49)
-    "Icxx": 0.959e-4,       # (51)
-    "Icyy": 0.959e-4,       # (52)
-    "Iczz": 0.0051e-4,      # (53)
-    "mbe": 0.2359,          # (58)
-    "Ibexx": 11.09e-4,      # (60) (motor inertia included, footnote)
-    "Ibeyy": 10.06e-4,      # (61)
-    "Ibezz": 0.591e-4,      # (62)
-    "mdf": 0.1906,          # (68)
-    "Idfxx": 7.11e-4,       # (70) (motor inertia included, footnote)
-    "Idfyy": 0.629e-4,      # (71)
-    "Idfzz": 6.246e-4,      # (72)
-    "Ibaseyy": 11.87e-4,    # (75) OCR "Ibaseuu"
-    "g": 9.81,              # listing "g = 9.81"
+    "l1": 0.215,  # (29) m
+    "l2": 0.170,  # (30) m
+    "l3": 0.0325,  # (31) m
+    "l5": -36.8 * MM,  # (63) printed "l5 = -36.8mm"
+    "l6": 52.7 * MM,  # (73) printed "l6 = 52.7mm"
+    "ma": 0.0202,  # (38) kg
+    "Iaxx": 0.4864e-4,  # (40) kg m^2
+    "Iayy": 0.001843e-4,  # (41)
+    "Iazz": 0.4864e-4,  # (42)
+    "mc": 0.0249,  # (49)
+    "Icxx": 0.959e-4,  # (51)
+    "Icyy": 0.959e-4,  # (52)
+    "Iczz": 0.0051e-4,  # (53)
+    "mbe": 0.2359,  # (58)
+    "Ibexx": 11.09e-4,  # (60) (motor inertia included, footnote)
+    "Ibeyy": 10.06e-4,  # (61)
+    "Ibezz": 0.591e-4,  # (62)
+    "mdf": 0.1906,  # (68)
+    "Idfxx": 7.11e-4,  # (70) (motor inertia included, footnote)
+    "Idfyy": 0.629e-4,  # (71)
+    "Idfzz": 6.246e-4,  # (72)
+    "Ibaseyy": 11.87e-4,  # (75) OCR "Ibaseuu"
+    "g": 9.81,  # listing "g = 9.81"
 }
 
 #: The Mathematica "Numerical Values" block (h = 0 there; h is not a parameter
@@ -152,15 +169,27 @@ PAPER_PARAMS: "dict[str, float]" = {
 MATHEMATICA_NUMERIC_PARAMS: "dict[str, float]" = dict(PAPER_PARAMS)
 MATHEMATICA_NUMERIC_PARAMS.update(
     {
-        "l1": 0.215, "l2": 0.170, "l3": 0.0325, "l5": -0.0368, "l6": 0.0527,
+        "l1": 0.215,
+        "l2": 0.170,
+        "l3": 0.0325,
+        "l5": -0.0368,
+        "l6": 0.0527,
         "ma": 0.0202,
-        "Iaxx": 0.4864e-4, "Iayy": 0.0018e-4, "Iazz": 0.4864e-4,
+        "Iaxx": 0.4864e-4,
+        "Iayy": 0.0018e-4,
+        "Iazz": 0.4864e-4,
         "mc": 0.0249,
-        "Icxx": 0.959e-4, "Icyy": 0.959e-4, "Iczz": 0.0051e-4,
+        "Icxx": 0.959e-4,
+        "Icyy": 0.959e-4,
+        "Iczz": 0.0051e-4,
         "mbe": 0.2359,
-        "Ibexx": 11.09e-4, "Ibeyy": 10.06e-4, "Ibezz": 0.591e-4,
+        "Ibexx": 11.09e-4,
+        "Ibeyy": 10.06e-4,
+        "Ibezz": 0.591e-4,
         "mdf": 0.1906,
-        "Idfxx": 7.11e-4, "Idfyy": 0.629e-4, "Idfzz": 6.246e-4,
+        "Idfxx": 7.11e-4,
+        "Idfyy": 0.629e-4,
+        "Idfzz": 6.246e-4,
         "Ibaseyy": 11.87e-4,
         "g": 9.81,
     }
@@ -170,6 +199,7 @@ MATHEMATICA_NUMERIC_PARAMS.update(
 # ---------------------------------------------------------------------------
 # Kinematics (kinematic spatial frame, eqs 2-5)
 # ---------------------------------------------------------------------------
+
 
 def forward_kinematics(q, params: Mapping[str, float]):
     """Forward kinematic map g_st(theta), eq (10).
@@ -210,14 +240,14 @@ def inverse_kinematics(p, params: Mapping[str, float]):
     p = jnp.asarray(p)
     l1, l2 = params["l1"], params["l2"]
     px, py, pz = p[0], p[1], p[2]
-    theta1 = jnp.arctan2(px, pz + l1)                                   # (11)
-    R = jnp.sqrt(px ** 2 + (pz + l1) ** 2)                              # (12)
-    r = jnp.sqrt(px ** 2 + (py - l2) ** 2 + (pz + l1) ** 2)             # (13)
-    beta = jnp.arctan2(py - l2, R)                                      # (14)
-    gamma = jnp.arccos((l1 ** 2 + r ** 2 - l2 ** 2) / (2.0 * l1 * r))   # (16)
-    theta2 = gamma + beta                                               # (17)
-    alpha = jnp.arccos((l1 ** 2 + l2 ** 2 - r ** 2) / (2.0 * l1 * l2))  # (19)
-    theta3 = theta2 + alpha - math.pi / 2.0                             # (20)
+    theta1 = jnp.arctan2(px, pz + l1)  # (11)
+    R = jnp.sqrt(px**2 + (pz + l1) ** 2)  # (12)
+    r = jnp.sqrt(px**2 + (py - l2) ** 2 + (pz + l1) ** 2)  # (13)
+    beta = jnp.arctan2(py - l2, R)  # (14)
+    gamma = jnp.arccos((l1**2 + r**2 - l2**2) / (2.0 * l1 * r))  # (16)
+    theta2 = gamma + beta  # (17)
+    alpha = jnp.arccos((l1**2 + l2**2 - r**2) / (2.0 * l1 * l2))  # (19)
+    theta3 = theta2 + alpha - math.pi / 2.0  # (20)
     return jnp.stack([theta1, theta2, theta3])
 
 
@@ -280,6 +310,7 @@ def body_jacobian(q, params: Mapping[str, float]):
 # Dynamics, eqs (80)-(94):  M(q) qdd + C(q, qd) qd + N(q) = tau
 # ---------------------------------------------------------------------------
 
+
 def mass_matrix(q, params: Mapping[str, float]):
     """Inertia matrix M(theta), eqs (80)-(85).
 
@@ -300,21 +331,34 @@ def mass_matrix(q, params: Mapping[str, float]):
     t2, t3 = q[1], q[2]
 
     m11 = (
-        (1.0 / 8.0) * (4 * p["Iayy"] + 4 * p["Iazz"] + 8 * p["Ibaseyy"]
-                       + 4 * p["Ibeyy"] + 4 * p["Ibezz"] + 4 * p["Icyy"] + 4 * p["Iczz"]
-                       + 4 * p["Idfyy"] + 4 * p["Idfzz"]
-                       + 4 * l1 ** 2 * ma + l2 ** 2 * ma + l1 ** 2 * mc + 4 * l3 ** 2 * mc)
-        + (1.0 / 8.0) * (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"]
-                         + l1 ** 2 * (4 * ma + mc)) * jnp.cos(2 * t2)
-        + (1.0 / 8.0) * (4 * p["Iayy"] - 4 * p["Iazz"] + 4 * p["Idfyy"] - 4 * p["Idfzz"]
-                         - l2 ** 2 * ma - 4 * l3 ** 2 * mc) * jnp.cos(2 * t3)
+        (1.0 / 8.0)
+        * (
+            4 * p["Iayy"]
+            + 4 * p["Iazz"]
+            + 8 * p["Ibaseyy"]
+            + 4 * p["Ibeyy"]
+            + 4 * p["Ibezz"]
+            + 4 * p["Icyy"]
+            + 4 * p["Iczz"]
+            + 4 * p["Idfyy"]
+            + 4 * p["Idfzz"]
+            + 4 * l1**2 * ma
+            + l2**2 * ma
+            + l1**2 * mc
+            + 4 * l3**2 * mc
+        )
+        + (1.0 / 8.0)
+        * (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"] + l1**2 * (4 * ma + mc))
+        * jnp.cos(2 * t2)
+        + (1.0 / 8.0)
+        * (4 * p["Iayy"] - 4 * p["Iazz"] + 4 * p["Idfyy"] - 4 * p["Idfzz"] - l2**2 * ma - 4 * l3**2 * mc)
+        * jnp.cos(2 * t3)
         + l1 * (l2 * ma + l3 * mc) * jnp.cos(t2) * jnp.sin(t3)
-    )                                                                             # (81)
-    m22 = (1.0 / 4.0) * (4 * (p["Ibexx"] + p["Icxx"] + l1 ** 2 * ma) + l1 ** 2 * mc)  # (82)
-    m23 = -(1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2 - t3)                # (83)
-    m32 = -(1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2 - t3)                # (84)
-    m33 = (1.0 / 4.0) * (4 * p["Iaxx"] + 4 * p["Idfxx"] + l2 ** 2 * ma
-                         + 4 * l3 ** 2 * mc)                                          # (85)
+    )  # (81)
+    m22 = (1.0 / 4.0) * (4 * (p["Ibexx"] + p["Icxx"] + l1**2 * ma) + l1**2 * mc)  # (82)
+    m23 = -(1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2 - t3)  # (83)
+    m32 = -(1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2 - t3)  # (84)
+    m33 = (1.0 / 4.0) * (4 * p["Iaxx"] + 4 * p["Idfxx"] + l2**2 * ma + 4 * l3**2 * mc)  # (85)
 
     zero = jnp.zeros_like(m11)
     m22 = m22 + zero
@@ -351,33 +395,46 @@ def coriolis_matrix(q, qd, params: Mapping[str, float]):
     t1d, t2d, t3d = qd[0], qd[1], qd[2]
 
     c11 = (1.0 / 8.0) * (
-        -2 * jnp.sin(t2) * (
-            (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"]
-             + 4 * l1 ** 2 * ma + l1 ** 2 * mc) * jnp.cos(t2)
+        -2
+        * jnp.sin(t2)
+        * (
+            (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"] + 4 * l1**2 * ma + l1**2 * mc)
+            * jnp.cos(t2)
             + 2 * l1 * (l2 * ma + l3 * mc) * jnp.sin(t3)
-        ) * t2d
-        + 2 * jnp.cos(t3) * (
+        )
+        * t2d
+        + 2
+        * jnp.cos(t3)
+        * (
             2 * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2)
-            + (-4 * p["Iayy"] + 4 * p["Iazz"] - 4 * p["Idfyy"] + 4 * p["Idfzz"]
-               + l2 ** 2 * ma + 4 * l3 ** 2 * mc) * jnp.sin(t3)
-        ) * t3d
-    )                                                                             # (86)
-    c12 = -(1.0 / 8.0) * (
-        (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"]
-         + l1 ** 2 * (4 * ma + mc)) * jnp.sin(2 * t2)
-        + 4 * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2) * jnp.sin(t3)
-    ) * t1d                                                                       # (87)
-    c13 = -(1.0 / 8.0) * (
-        -4 * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2) * jnp.cos(t3)
-        - (-4 * p["Iayy"] + 4 * p["Iazz"] - 4 * p["Idfyy"] + 4 * p["Idfzz"]
-           + l2 ** 2 * ma + 4 * l3 ** 2 * mc) * jnp.sin(2 * t3)
-    ) * t1d                                                                       # (88)
-    c21 = -c12                                                                    # (89)
-    c22 = jnp.zeros_like(c11)                                                     # (80)
-    c23 = (1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2 - t3) * t3d         # (90) listing
-    c31 = -c13                                                                    # (91)
-    c32 = (1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2 - t3) * t2d         # (92) as printed
-    c33 = jnp.zeros_like(c11)                                                     # (80)
+            + (-4 * p["Iayy"] + 4 * p["Iazz"] - 4 * p["Idfyy"] + 4 * p["Idfzz"] + l2**2 * ma + 4 * l3**2 * mc)
+            * jnp.sin(t3)
+        )
+        * t3d
+    )  # (86)
+    c12 = (
+        -(1.0 / 8.0)
+        * (
+            (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"] + l1**2 * (4 * ma + mc)) * jnp.sin(2 * t2)
+            + 4 * l1 * (l2 * ma + l3 * mc) * jnp.sin(t2) * jnp.sin(t3)
+        )
+        * t1d
+    )  # (87)
+    c13 = (
+        -(1.0 / 8.0)
+        * (
+            -4 * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2) * jnp.cos(t3)
+            - (-4 * p["Iayy"] + 4 * p["Iazz"] - 4 * p["Idfyy"] + 4 * p["Idfzz"] + l2**2 * ma + 4 * l3**2 * mc)
+            * jnp.sin(2 * t3)
+        )
+        * t1d
+    )  # (88)
+    c21 = -c12  # (89)
+    c22 = jnp.zeros_like(c11)  # (80)
+    c23 = (1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2 - t3) * t3d  # (90) listing
+    c31 = -c13  # (91)
+    c32 = (1.0 / 2.0) * l1 * (l2 * ma + l3 * mc) * jnp.cos(t2 - t3) * t2d  # (92) as printed
+    c33 = jnp.zeros_like(c11)  # (80)
     return jnp.stack(
         [
             jnp.stack([c11, c12, c13]),
@@ -401,8 +458,8 @@ def gravity_vector(q, params: Mapping[str, float]):
     l1, l2, l3, l5, l6 = p["l1"], p["l2"], p["l3"], p["l5"], p["l6"]
     ma, mc, mbe, mdf, g = p["ma"], p["mc"], p["mbe"], p["mdf"], p["g"]
     t2, t3 = q[1], q[2]
-    n2 = (1.0 / 2.0) * g * (2 * l1 * ma + 2 * l5 * mbe + l1 * mc) * jnp.cos(t2)    # (93)
-    n3 = (1.0 / 2.0) * g * (l2 * ma + 2 * l3 * mc - 2 * l6 * mdf) * jnp.sin(t3)    # (94)
+    n2 = (1.0 / 2.0) * g * (2 * l1 * ma + 2 * l5 * mbe + l1 * mc) * jnp.cos(t2)  # (93)
+    n3 = (1.0 / 2.0) * g * (l2 * ma + 2 * l3 * mc - 2 * l6 * mdf) * jnp.sin(t3)  # (94)
     n1 = jnp.zeros_like(n2)
     return jnp.stack([n1, n2, n3])
 
@@ -418,9 +475,7 @@ def equations_of_motion(q, qd, qdd, params: Mapping[str, float]):
     """
     qd = jnp.asarray(qd)
     qdd = jnp.asarray(qdd)
-    return (mass_matrix(q, params) @ qdd
-            + coriolis_matrix(q, qd, params) @ qd
-            + gravity_vector(q, params))
+    return mass_matrix(q, params) @ qdd + coriolis_matrix(q, qd, params) @ qd + gravity_vector(q, params)
 
 
 # ---------------------------------------------------------------------------
@@ -433,6 +488,7 @@ def equations_of_motion(q, qd, qdd, params: Mapping[str, float]):
 # appear with both signs in the printed Tau expressions and are stored as the
 # printed (positive) magnitude; ``tau_numeric`` applies the printed signs.
 
+
 def _k(p):
     """l1 (l2 ma + l3 mc), common factor of eqs (81), (83)-(84), (86)-(88), (90), (92)."""
     return p["l1"] * (p["l2"] * p["ma"] + p["l3"] * p["mc"])
@@ -442,20 +498,45 @@ TAU_NUMERIC_COEFFICIENTS: dict[str, tuple[float, Callable[[Mapping[str, float]],
     # theta1'' coefficient in Tau1 = M11, eq (81):
     "M11_const": (
         0.00283279,
-        lambda p: (4 * p["Iayy"] + 4 * p["Iazz"] + 8 * p["Ibaseyy"] + 4 * p["Ibeyy"]
-                   + 4 * p["Ibezz"] + 4 * p["Icyy"] + 4 * p["Iczz"] + 4 * p["Idfyy"]
-                   + 4 * p["Idfzz"] + 4 * p["l1"] ** 2 * p["ma"] + p["l2"] ** 2 * p["ma"]
-                   + p["l1"] ** 2 * p["mc"] + 4 * p["l3"] ** 2 * p["mc"]) / 8,
+        lambda p: (
+            (
+                4 * p["Iayy"]
+                + 4 * p["Iazz"]
+                + 8 * p["Ibaseyy"]
+                + 4 * p["Ibeyy"]
+                + 4 * p["Ibezz"]
+                + 4 * p["Icyy"]
+                + 4 * p["Iczz"]
+                + 4 * p["Idfyy"]
+                + 4 * p["Idfzz"]
+                + 4 * p["l1"] ** 2 * p["ma"]
+                + p["l2"] ** 2 * p["ma"]
+                + p["l1"] ** 2 * p["mc"]
+                + 4 * p["l3"] ** 2 * p["mc"]
+            )
+            / 8
+        ),
     ),
     "M11_cos2th2": (
         0.00113189,
-        lambda p: (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"]
-                   + p["l1"] ** 2 * (4 * p["ma"] + p["mc"])) / 8,
+        lambda p: (
+            (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"] + p["l1"] ** 2 * (4 * p["ma"] + p["mc"]))
+            / 8
+        ),
     ),
     "M11_cos2th3": (
         -0.000391203,  # printed "- 0.000391203 Cos[2 th3[t]]"
-        lambda p: (4 * p["Iayy"] - 4 * p["Iazz"] + 4 * p["Idfyy"] - 4 * p["Idfzz"]
-                   - p["l2"] ** 2 * p["ma"] - 4 * p["l3"] ** 2 * p["mc"]) / 8,
+        lambda p: (
+            (
+                4 * p["Iayy"]
+                - 4 * p["Iazz"]
+                + 4 * p["Idfyy"]
+                - 4 * p["Idfzz"]
+                - p["l2"] ** 2 * p["ma"]
+                - 4 * p["l3"] ** 2 * p["mc"]
+            )
+            / 8
+        ),
     ),
     "M11_cos_th2_sin_th3": (
         0.000912299,
@@ -464,8 +545,9 @@ TAU_NUMERIC_COEFFICIENTS: dict[str, tuple[float, Callable[[Mapping[str, float]],
     # bracket constants of C11/C12/C21 (eqs 86, 87): sin(2 th2) coefficient
     "B_sin2th2": (
         0.00905514,
-        lambda p: (4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"]
-                   + p["l1"] ** 2 * (4 * p["ma"] + p["mc"])),
+        lambda p: (
+            4 * p["Ibeyy"] - 4 * p["Ibezz"] + 4 * p["Icyy"] - 4 * p["Iczz"] + p["l1"] ** 2 * (4 * p["ma"] + p["mc"])
+        ),
     ),
     # 4 l1 (l2 ma + l3 mc): sin th2 sin th3 (eq 87) and cos th2 cos th3 (eq 88)
     "E_4l1_l2ma_l3mc": (
@@ -475,20 +557,24 @@ TAU_NUMERIC_COEFFICIENTS: dict[str, tuple[float, Callable[[Mapping[str, float]],
     # bracket constant of C11/C13/C31 (eqs 86, 88): sin(2 th3) coefficient
     "D_sin2th3": (
         0.00312962,
-        lambda p: (-4 * p["Iayy"] + 4 * p["Iazz"] - 4 * p["Idfyy"] + 4 * p["Idfzz"]
-                   + p["l2"] ** 2 * p["ma"] + 4 * p["l3"] ** 2 * p["mc"]),
+        lambda p: (
+            -4 * p["Iayy"]
+            + 4 * p["Iazz"]
+            - 4 * p["Idfyy"]
+            + 4 * p["Idfzz"]
+            + p["l2"] ** 2 * p["ma"]
+            + 4 * p["l3"] ** 2 * p["mc"]
+        ),
     ),
     # N2 = coefficient * cos th2, eq (93)
     "N2_cos_th2": (
         -0.016298,
-        lambda p: 0.5 * p["g"] * (2 * p["l1"] * p["ma"] + 2 * p["l5"] * p["mbe"]
-                                  + p["l1"] * p["mc"]),
+        lambda p: 0.5 * p["g"] * (2 * p["l1"] * p["ma"] + 2 * p["l5"] * p["mbe"] + p["l1"] * p["mc"]),
     ),
     # M22, eq (82)
     "M22": (
         0.0024264,
-        lambda p: (4 * (p["Ibexx"] + p["Icxx"] + p["l1"] ** 2 * p["ma"])
-                   + p["l1"] ** 2 * p["mc"]) / 4,
+        lambda p: (4 * (p["Ibexx"] + p["Icxx"] + p["l1"] ** 2 * p["ma"]) + p["l1"] ** 2 * p["mc"]) / 4,
     ),
     # 1/2 l1 (l2 ma + l3 mc): magnitude in M23 = M32 (eqs 83, 84),
     # C23 (eq 90 / listing) and C32 (eq 92)
@@ -499,14 +585,12 @@ TAU_NUMERIC_COEFFICIENTS: dict[str, tuple[float, Callable[[Mapping[str, float]],
     # N3 = coefficient * sin th3, eq (94)
     "N3_sin_th3": (
         -0.0737552,
-        lambda p: 0.5 * p["g"] * (p["l2"] * p["ma"] + 2 * p["l3"] * p["mc"]
-                                  - 2 * p["l6"] * p["mdf"]),
+        lambda p: 0.5 * p["g"] * (p["l2"] * p["ma"] + 2 * p["l3"] * p["mc"] - 2 * p["l6"] * p["mdf"]),
     ),
     # M33, eq (85)
     "M33": (
         0.000931886,
-        lambda p: (4 * p["Iaxx"] + 4 * p["Idfxx"] + p["l2"] ** 2 * p["ma"]
-                   + 4 * p["l3"] ** 2 * p["mc"]) / 4,
+        lambda p: (4 * p["Iaxx"] + 4 * p["Idfxx"] + p["l2"] ** 2 * p["ma"] + 4 * p["l3"] ** 2 * p["mc"]) / 4,
     ),
 }
 
@@ -534,22 +618,24 @@ def tau_numeric(q, qd, qdd):
     s3, c3 = jnp.sin(t3), jnp.cos(t3)
 
     tau1 = (
-        t1d * ((1.0 / 4.0) * (-0.00905514 * jnp.sin(2 * t2) - 0.00364919 * s2 * s3) * t2d
-               + (1.0 / 4.0) * (0.00364919 * c2 * c3 + 0.00312962 * jnp.sin(2 * t3)) * t3d)
-        + (0.00283279 + 0.00113189 * jnp.cos(2 * t2)
-           - 0.000391203 * jnp.cos(2 * t3) + 0.000912299 * c2 * s3) * t1dd
+        t1d
+        * (
+            (1.0 / 4.0) * (-0.00905514 * jnp.sin(2 * t2) - 0.00364919 * s2 * s3) * t2d
+            + (1.0 / 4.0) * (0.00364919 * c2 * c3 + 0.00312962 * jnp.sin(2 * t3)) * t3d
+        )
+        + (0.00283279 + 0.00113189 * jnp.cos(2 * t2) - 0.000391203 * jnp.cos(2 * t3) + 0.000912299 * c2 * s3) * t1dd
     )
     tau2 = (
         -0.016298 * c2
-        + (1.0 / 8.0) * (0.00905514 * jnp.sin(2 * t2) + 0.00364919 * s2 * s3) * t1d ** 2
-        + 0.000456149 * jnp.cos(t2 - t3) * t3d ** 2
+        + (1.0 / 8.0) * (0.00905514 * jnp.sin(2 * t2) + 0.00364919 * s2 * s3) * t1d**2
+        + 0.000456149 * jnp.cos(t2 - t3) * t3d**2
         + 0.0024264 * t2dd
         - 0.000456149 * jnp.sin(t2 - t3) * t3dd
     )
     tau3 = (
         -0.0737552 * s3
-        + (1.0 / 8.0) * (-0.00364919 * c2 * c3 - 0.00312962 * jnp.sin(2 * t3)) * t1d ** 2
-        - 0.000456149 * jnp.cos(t2 - t3) * t2d ** 2
+        + (1.0 / 8.0) * (-0.00364919 * c2 * c3 - 0.00312962 * jnp.sin(2 * t3)) * t1d**2
+        - 0.000456149 * jnp.cos(t2 - t3) * t2d**2
         - 0.000456149 * jnp.sin(t2 - t3) * t2dd
         + 0.000931886 * t3dd
     )
@@ -563,6 +649,7 @@ TAU_NUMERIC = tau_numeric
 # ---------------------------------------------------------------------------
 # Errata (docs/errata.md) and the term structure of the printed numeric torques
 # ---------------------------------------------------------------------------
+
 
 def coriolis_matrix_corrected(q, qd, params: Mapping[str, float]):
     """C of eqs (86)-(92) with erratum PH-1 applied: the sign of C32 (eq 92) reversed.

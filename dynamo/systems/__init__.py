@@ -46,9 +46,7 @@ def load(name: str) -> System:
       UnknownSystemError: ``name`` is not registered (the message lists known names).
     """
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise UnknownSystemError(
-            f"unknown system {name!r}; known systems: {', '.join(names())}"
-        )
+        raise UnknownSystemError(f"unknown system {name!r}; known systems: {', '.join(names())}")
     if name not in _CACHE:
         _CACHE[name] = importlib.import_module(_REGISTRY[name]).SYSTEM
     return _CACHE[name]

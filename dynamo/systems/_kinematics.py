@@ -99,6 +99,7 @@ _QUANTITIES = ("pose", "jacobian", "analytic_jacobian", "jacobian_dot")
 # orientation parametrization
 # ---------------------------------------------------------------------------------------
 
+
 def rpy(R: Array) -> Array:
     """Roll-pitch-yaw ``(r, p, y)`` of ``R = Rz(y) Ry(p) Rx(r)`` ``(..., 3, 3)`` → ``(..., 3)``
     rad: ``p = atan2(−R₂₀, √(R₀₀² + R₁₀²)) ∈ [−π/2, π/2]``, ``r = atan2(R₂₁, R₂₂)``,
@@ -134,6 +135,7 @@ def _rpy_rates(angles: Array, omega: Array) -> Array:
 # frame kinematics objects
 # ---------------------------------------------------------------------------------------
 
+
 class FrameKinematics:
     """The named frames of a system (base class).
 
@@ -162,6 +164,7 @@ class FrameKinematics:
     def jacobian_lwa(self, q: Array, frame: str, params) -> Array:
         """``(6, n)`` LOCAL_WORLD_ALIGNED Jacobian ``(ṗ, ω)`` of one state (default: by
         forward-mode differentiation of :meth:`pose`)."""
+
         def f(x):
             return self.pose(x, frame, params)
 
@@ -181,8 +184,10 @@ class FrameKinematics:
         names = self.frame_names
         if not isinstance(frame, str) or frame not in names:
             shown = ", ".join(repr(n) for n in names[:8]) + (", ..." if len(names) > 8 else "")
-            raise InputError(f"system {owner or self.name!r} has no frame {frame!r}; its {len(names)} frames include "
-                             f"{shown} (see System.frame_names)")
+            raise InputError(
+                f"system {owner or self.name!r} has no frame {frame!r}; its {len(names)} frames include "
+                f"{shown} (see System.frame_names)"
+            )
         return frame
 
 
@@ -326,8 +331,14 @@ class FunctionKinematics(FrameKinematics):
     ``param_names``: optionally the only params they read (the compiled programs then take
     just those)."""
 
-    def __init__(self, poses: Mapping[str, Callable], n_dof: int, name: str = "system", uses_params: bool = True,
-                 param_names: Sequence[str] | None = None):
+    def __init__(
+        self,
+        poses: Mapping[str, Callable],
+        n_dof: int,
+        name: str = "system",
+        uses_params: bool = True,
+        param_names: Sequence[str] | None = None,
+    ):
         self.poses = dict(poses)
         self._n = int(n_dof)
         self.name = name
@@ -360,6 +371,7 @@ def for_chain(chain, name: str | None = None) -> TreeKinematics | None:
 # ---------------------------------------------------------------------------------------
 # the registered rigid robots
 # ---------------------------------------------------------------------------------------
+
 
 def _rt(T):
     return T[:3, :3], T[:3, 3]
@@ -406,6 +418,7 @@ def phantom_kinematics() -> FunctionKinematics:
 
     Poses read the params l1, l2 (and l3 for segment C). q = (θ1, θ2, θ3) rad.
     """
+
     def world(q, p):
         return jnp.eye(3, dtype=q.dtype), jnp.zeros(3, q.dtype)
 
@@ -432,6 +445,7 @@ def phantom_kinematics() -> FunctionKinematics:
 # ---------------------------------------------------------------------------------------
 # one state
 # ---------------------------------------------------------------------------------------
+
 
 def _in_reference(J_lwa: Array, R: Array, p: Array, reference: str) -> Array:
     lin, ang = J_lwa[:3], J_lwa[3:]
@@ -497,8 +511,10 @@ def _states(kin, named):
             a = a.astype(jnp.result_type(float))
         out.append(a)
     if len({tuple(a.shape) for a in out}) > 1:
-        raise InputError(f"{', '.join(lb for lb, _ in named)} must have the same shape, got "
-                         f"{', '.join(f'{lb} {tuple(a.shape)}' for (lb, _), a in zip(named, out))}")
+        raise InputError(
+            f"{', '.join(lb for lb, _ in named)} must have the same shape, got "
+            f"{', '.join(f'{lb} {tuple(a.shape)}' for (lb, _), a in zip(named, out))}"
+        )
     dtype = jnp.result_type(*out)
     return [a.astype(dtype) for a in out]
 
@@ -510,8 +526,9 @@ def forward_kinematics(kin: FrameKinematics, q, frame: str, params=None) -> tupl
     return _unchecked(kin, "pose", kin.check_frame(frame), None, params, q)
 
 
-def frame_jacobian(kin: FrameKinematics, q, frame: str, params=None, *,
-                   reference: str = "local_world_aligned") -> Array:
+def frame_jacobian(
+    kin: FrameKinematics, q, frame: str, params=None, *, reference: str = "local_world_aligned"
+) -> Array:
     """Geometric Jacobian ``(..., 6, n)`` of ``frame`` in ``reference`` (module docstring)."""
     (q,) = _states(kin, (("q", q),))
     return _unchecked(kin, "jacobian", kin.check_frame(frame), _check_reference(reference), params, q)
@@ -523,8 +540,9 @@ def analytic_jacobian(kin: FrameKinematics, q, frame: str, params=None) -> Array
     return _unchecked(kin, "analytic_jacobian", kin.check_frame(frame), None, params, q)
 
 
-def frame_jacobian_time_derivative(kin: FrameKinematics, q, qd, frame: str, params=None, *,
-                                   reference: str = "local_world_aligned") -> Array:
+def frame_jacobian_time_derivative(
+    kin: FrameKinematics, q, qd, frame: str, params=None, *, reference: str = "local_world_aligned"
+) -> Array:
     """``J̇(q, q̇) = Σ_k ∂J/∂q_k q̇_k`` ``(..., 6, n)`` in ``reference`` (one JVP of J)."""
     q, qd = _states(kin, (("q", q), ("qd", qd)))
     return _unchecked(kin, "jacobian_dot", kin.check_frame(frame), _check_reference(reference), params, q, qd)
@@ -559,8 +577,10 @@ def require(system) -> FrameKinematics:
     """``system.kinematics``, or a one-line :class:`InputError` naming the system."""
     kin = getattr(system, "kinematics", None)
     if kin is None:
-        raise InputError(f"system {system.name!r} has no kinematics (no named frames); robots read from URDF/MJCF, "
-                         "serial arms, carm and phantom have them, or pass System(kinematics=...)")
+        raise InputError(
+            f"system {system.name!r} has no kinematics (no named frames); robots read from URDF/MJCF, "
+            "serial arms, carm and phantom have them, or pass System(kinematics=...)"
+        )
     return kin
 
 
@@ -588,6 +608,7 @@ _PUBLISHED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # system ->
 def _params(system, kin, params, dtype):
     """The params a compiled program takes: checked, of ``dtype``, only those the kinematics
     reads (none for a tree); the published ones prepared once per (system, dtype)."""
+
     def select(p):
         return p if kin.param_names is None else {k: p[k] for k in kin.param_names}
 

@@ -56,13 +56,22 @@ def _unwrap(v):
 
 
 for _name in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow", "matmul"):
-    setattr(_StrictState, f"__{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
-        f"__{_name}__"))
-    setattr(_StrictState, f"__r{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
-        f"__r{_name}__"))
+    setattr(
+        _StrictState,
+        f"__{_name}__",
+        (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(f"__{_name}__"),
+    )
+    setattr(
+        _StrictState,
+        f"__r{_name}__",
+        (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(f"__r{_name}__"),
+    )
 for _name in ("lt", "le", "gt", "ge", "eq", "ne"):
-    setattr(_StrictState, f"__{_name}__", (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(
-        f"__{_name}__"))
+    setattr(
+        _StrictState,
+        f"__{_name}__",
+        (lambda op: lambda self, other: getattr(self._x, op)(_unwrap(other)))(f"__{_name}__"),
+    )
 for _name in ("neg", "pos", "abs"):
     setattr(_StrictState, f"__{_name}__", (lambda op: lambda self: getattr(self._x, op)())(f"__{_name}__"))
 del _name
@@ -178,11 +187,37 @@ class System:
 
     def __init__(self, *args, **kwargs):
         if args and isinstance(args[0], str):  # the older order: (name, q_names, lagrangian, params, ...)
-            order = ("name", "q_names", "lagrangian", "params", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification", "chain", "kinematics")
+            order = (
+                "name",
+                "q_names",
+                "lagrangian",
+                "params",
+                "param_units",
+                "force",
+                "input_map",
+                "positive_params",
+                "description",
+                "sample_q",
+                "identification",
+                "chain",
+                "kinematics",
+            )
         else:
-            order = ("lagrangian", "q_names", "params", "name", "param_units", "force", "input_map",
-                     "positive_params", "description", "sample_q", "identification", "chain", "kinematics")
+            order = (
+                "lagrangian",
+                "q_names",
+                "params",
+                "name",
+                "param_units",
+                "force",
+                "input_map",
+                "positive_params",
+                "description",
+                "sample_q",
+                "identification",
+                "chain",
+                "kinematics",
+            )
         if len(args) > len(order):
             raise TypeError(f"System takes at most {len(order)} positional arguments, got {len(args)}")
         given = dict(zip(order, args))
@@ -196,9 +231,19 @@ class System:
         for f in ("lagrangian", "q_names"):
             if f not in given:
                 raise InputError(f"System needs {f}: System(L, q_names=(...), params={{...}})")
-        values = dict(name="system", params={}, param_units={}, force=None, input_map=None, positive_params=(),
-                      description="", sample_q=None, identification=None, chain=None,
-                      kinematics=None)
+        values = dict(
+            name="system",
+            params={},
+            param_units={},
+            force=None,
+            input_map=None,
+            positive_params=(),
+            description="",
+            sample_q=None,
+            identification=None,
+            chain=None,
+            kinematics=None,
+        )
         values.update(given)
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
         for k, v in values.items():
@@ -209,10 +254,13 @@ class System:
         if not isinstance(self.name, str):
             raise InputError(f"System name must be a string, got {type(self.name).__name__}")
         if isinstance(self.q_names, str) or not all(isinstance(n, str) for n in self.q_names) or not self.q_names:
-            raise InputError(f"q_names must be a non-empty sequence of coordinate names (strings), got {self.q_names!r}")
+            raise InputError(
+                f"q_names must be a non-empty sequence of coordinate names (strings), got {self.q_names!r}"
+            )
         if not callable(self.lagrangian):
-            raise InputError(f"lagrangian must be a function L(q, qd, params) -> scalar, got "
-                             f"{type(self.lagrangian).__name__}")
+            raise InputError(
+                f"lagrangian must be a function L(q, qd, params) -> scalar, got {type(self.lagrangian).__name__}"
+            )
         if not isinstance(self.params, Mapping):
             raise InputError(f"params must be a mapping of name to value, got {type(self.params).__name__}")
         object.__setattr__(self, "q_names", tuple(self.q_names))
@@ -224,8 +272,9 @@ class System:
 
             object.__setattr__(self, "kinematics", _kinematics.for_chain(self.chain, self.name))
         if self.kinematics is not None and getattr(self.kinematics, "n_dof", self.n_dof) != self.n_dof:
-            raise InputError(f"system {self.name!r}: its kinematics has {self.kinematics.n_dof} coordinates, "
-                             f"q_names {self.n_dof}")
+            raise InputError(
+                f"system {self.name!r}: its kinematics has {self.kinematics.n_dof} coordinates, q_names {self.n_dof}"
+            )
         self._check_lagrangian()
 
     def _check_lagrangian(self) -> None:
@@ -236,25 +285,32 @@ class System:
         try:
             out = jax.eval_shape(self.lagrangian, x, x, dict(self.params))
         except KeyError as err:
-            raise InputError(f"system {self.name!r}: the Lagrangian reads parameter {err}, which params "
-                             f"lacks (has: {', '.join(sorted(self.params)) or 'none'})") from None
+            raise InputError(
+                f"system {self.name!r}: the Lagrangian reads parameter {err}, which params "
+                f"lacks (has: {', '.join(sorted(self.params)) or 'none'})"
+            ) from None
         except Exception as err:  # noqa: BLE001  (any failure of the user's function)
             first = (str(err).splitlines() or [type(err).__name__])[0][:200]
-            raise InputError(f"system {self.name!r}: the Lagrangian fails {where}: {type(err).__name__}: {first}"
-                             ) from None
+            raise InputError(
+                f"system {self.name!r}: the Lagrangian fails {where}: {type(err).__name__}: {first}"
+            ) from None
         if getattr(out, "shape", None) != ():
-            raise InputError(f"system {self.name!r}: the Lagrangian must return a scalar {where}, got shape "
-                             f"{getattr(out, 'shape', type(out).__name__)}")
+            raise InputError(
+                f"system {self.name!r}: the Lagrangian must return a scalar {where}, got shape "
+                f"{getattr(out, 'shape', type(out).__name__)}"
+            )
         # JAX clamps a static index past the end (q[1] of a (1,) array reads q[0]), so a
         # q_names one short passes the check above: trace again with states that index
         # strictly (abstract again, no FLOPs)
         try:
-            jax.eval_shape(lambda a, b, p: self.lagrangian(_StrictState(a), _StrictState(b), p), x, x,
-                           dict(self.params))
+            jax.eval_shape(
+                lambda a, b, p: self.lagrangian(_StrictState(a), _StrictState(b), p), x, x, dict(self.params)
+            )
         except IndexError as err:
             first = (str(err).splitlines() or [type(err).__name__])[0][:200]
-            raise InputError(f"system {self.name!r}: the Lagrangian indexes past the state {where}: "
-                             f"IndexError: {first}") from None
+            raise InputError(
+                f"system {self.name!r}: the Lagrangian indexes past the state {where}: IndexError: {first}"
+            ) from None
         except Exception:  # noqa: BLE001  (L may need a true JAX array, e.g. in lax.scan: the check above stands)
             return
 
@@ -269,9 +325,7 @@ class System:
         """Length m of the input vector u."""
         if self.input_map is None:
             return self.n_dof
-        probe = jax.eval_shape(
-            self.input_map, jax.ShapeDtypeStruct((self.n_dof,), jnp.float32), dict(self.params)
-        )
+        probe = jax.eval_shape(self.input_map, jax.ShapeDtypeStruct((self.n_dof,), jnp.float32), dict(self.params))
         return probe.shape[1]
 
     def __repr__(self) -> str:
@@ -285,14 +339,22 @@ class System:
     def one_state_params(self, params) -> dict:
         """:meth:`check_params` for one state: a concrete value must have its reference shape
         (no batch axis)."""
-        return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
-                            exact_shape=True)
+        return check_params(
+            params, self.params, f"system {self.name!r}", positive=self.positive_params, exact_shape=True
+        )
 
     def host_params(self, params, dtype) -> dict:
         """:meth:`check_params` for arguments of compiled programs: concrete values as NumPy
         arrays of ``dtype`` (no dispatch per value), tracers passed through."""
-        return check_params(params, self.params, f"system {self.name!r}", positive=self.positive_params,
-                            dtype=dtype, as_numpy=True, exact_shape=True)
+        return check_params(
+            params,
+            self.params,
+            f"system {self.name!r}",
+            positive=self.positive_params,
+            dtype=dtype,
+            as_numpy=True,
+            exact_shape=True,
+        )
 
     # -- dynamics: one state (n,) or a batch (..., n), compiled once -----------------
     def _evaluate(self, quantity, params, form, named, forward_dynamics_only=False):
@@ -332,8 +394,13 @@ class System:
 
     def forward_dynamics(self, q, qd, u, params=None, *, form="auto") -> Array:
         """q̈ ``(..., n)`` under input ``u`` ``(..., m)`` (τ itself when there is no input map)."""
-        return self._evaluate("forward_dynamics", params, form, (("q", q), ("qd", qd), ("u", u, self.n_inputs)),
-                              forward_dynamics_only=True)
+        return self._evaluate(
+            "forward_dynamics",
+            params,
+            form,
+            (("q", q), ("qd", qd), ("u", u, self.n_inputs)),
+            forward_dynamics_only=True,
+        )
 
     def energy(self, q, qd, params=None) -> Array:
         """Energy q̇·∂L/∂q̇ − L (J), shape ``(...)``."""
@@ -368,8 +435,7 @@ class System:
         ``R = Rz(y) Ry(p) Rx(r)`` (singular at pitch = ±π/2)."""
         return self._frame_quantity("analytic_jacobian", frame, params, (("q", q),))
 
-    def frame_jacobian_time_derivative(self, q, qd, frame, params=None, *,
-                                       reference="local_world_aligned") -> Array:
+    def frame_jacobian_time_derivative(self, q, qd, frame, params=None, *, reference="local_world_aligned") -> Array:
         """``J̇(q, q̇)`` ``(..., 6, n)`` of :meth:`frame_jacobian` in the same ``reference``."""
         return self._frame_quantity("jacobian_dot", frame, params, (("q", q), ("qd", qd)), reference)
 

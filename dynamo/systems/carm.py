@@ -93,11 +93,13 @@ def inertia_tensor(p, i: int, dtype=None) -> jax.Array:
     """
     g = lambda k: jnp.asarray(p[f"I{i}{k}"], dtype)  # noqa: E731
     xx, yy, zz, xy, xz, yz = (g(k) for k in ("xx", "yy", "zz", "xy", "xz", "yz"))
-    return jnp.stack([
-        jnp.stack([xx, -xy, -xz]),
-        jnp.stack([-xy, yy, -yz]),
-        jnp.stack([-xz, -yz, zz]),
-    ])
+    return jnp.stack(
+        [
+            jnp.stack([xx, -xy, -xz]),
+            jnp.stack([-xy, yy, -yz]),
+            jnp.stack([-xz, -yz, zz]),
+        ]
+    )
 
 
 def link_mass_properties(p, i: int, dtype=None):
@@ -135,6 +137,7 @@ def sample_q(key, shape=()):
 # Rigid-body description (for physics-engine export, dynamo._mjcf)
 # ---------------------------------------------------------------------------
 
+
 def central_inertia_eigenvalues(mass, com, inertia_origin) -> np.ndarray:
     """Eigenvalues (kg m², ascending) of the inertia about the COM: ``I_o − m(‖c‖²I − ccᵀ)``."""
     com = np.asarray(com, float)
@@ -160,35 +163,37 @@ def rigid_body_model(params=None) -> dict:
     with jax.enable_x64(True):  # an export is float64 whatever the session's default
         p64 = {k: jnp.asarray(v, jnp.float64) for k, v in p.items()}
         T0 = np.asarray(carm_kinematics.link_transforms(jnp.zeros(N_LINKS, jnp.float64), p64), float)
-        props = [[np.asarray(x, float) for x in link_mass_properties(p64, i + 1, jnp.float64)]
-                 for i in range(N_LINKS)]
+        props = [[np.asarray(x, float) for x in link_mass_properties(p64, i + 1, jnp.float64)] for i in range(N_LINKS)]
     bodies = []
     parent_T = np.eye(4)
     for i in range(N_LINKS):
         rel = np.linalg.solve(parent_T, T0[i])
         mass, com, inertia = props[i]
         name = JOINT_NAMES[i]
-        bodies.append({
-            "name": f"link{i + 1}",
-            "parent": None if i == 0 else f"link{i}",
-            "pos": rel[:3, 3],
-            "rot": rel[:3, :3],
-            "joint": {
-                "name": name,
-                "type": "slide" if JOINT_TYPES[i] == "prismatic" else "hinge",
-                "axis": np.array([0.0, 0.0, 1.0]),
-                "range": tuple(float(x) for x in JOINT_LIMITS[name]),
-            },
-            "mass": float(mass),
-            "com": com,
-            "inertia": inertia,
-        })
+        bodies.append(
+            {
+                "name": f"link{i + 1}",
+                "parent": None if i == 0 else f"link{i}",
+                "pos": rel[:3, 3],
+                "rot": rel[:3, :3],
+                "joint": {
+                    "name": name,
+                    "type": "slide" if JOINT_TYPES[i] == "prismatic" else "hinge",
+                    "axis": np.array([0.0, 0.0, 1.0]),
+                    "range": tuple(float(x) for x in JOINT_LIMITS[name]),
+                },
+                "mass": float(mass),
+                "com": com,
+                "inertia": inertia,
+            }
+        )
         parent_T = T0[i]
     return {
         "name": "carm",
         "gravity": float(p["g"]) * np.asarray(GRAVITY_DIRECTION),
         "bodies": bodies,
     }
+
 
 # ---------------------------------------------------------------------------
 # Identification: the standard 10 inertial parameters per link
@@ -219,7 +224,7 @@ def _pi_to_params(pi, params):
     """
     out = dict(params)
     for i in range(N_LINKS):
-        block = pi[10 * i:10 * (i + 1)]
+        block = pi[10 * i : 10 * (i + 1)]
         m, h = block[0], block[1:4]
         safe_m = jnp.where(m == 0, jnp.ones_like(m), m)
         out[f"m{i + 1}"] = m
@@ -251,11 +256,11 @@ def _physical_pi(theta, params=None):
     """
     blocks = []
     for i in range(N_LINKS):
-        P = _inertia.log_cholesky_to_pseudo_inertia(theta[10 * i:10 * (i + 1)])
+        P = _inertia.log_cholesky_to_pseudo_inertia(theta[10 * i : 10 * (i + 1)])
         m, h, I = _inertia.from_pseudo_inertia(P)
-        blocks.append(jnp.concatenate([
-            m[None], h, jnp.stack([I[0, 0], I[1, 1], I[2, 2], -I[0, 1], -I[0, 2], -I[1, 2]])
-        ]))
+        blocks.append(
+            jnp.concatenate([m[None], h, jnp.stack([I[0, 0], I[1, 1], I[2, 2], -I[0, 1], -I[0, 2], -I[1, 2]])])
+        )
     return jnp.concatenate(blocks)
 
 

@@ -272,8 +272,9 @@ def _solve_impl(T_D, params, n_minima, coarse_step, refine_steps, half_width, d1
     idx = jnp.arange(qf.shape[0])
     first = ~jnp.any(same & (idx[None, :] < idx[:, None]), axis=1)
     n_solutions = jnp.sum(af & first)
-    return ThesisIKResult(q, J, Jp, Jo, accepted, best_q, best_J, best_branch,
-                          jnp.any(accepted), reachable, n_solutions)
+    return ThesisIKResult(
+        q, J, Jp, Jo, accepted, best_q, best_J, best_branch, jnp.any(accepted), reachable, n_solutions
+    )
 
 
 _STATIC = ("n_minima", "coarse_step", "refine_steps", "half_width", "d1_resolution")
@@ -291,9 +292,16 @@ def _params(params):
     return {k: jnp.asarray(params[k], float) for k in ("L1", "L2")}
 
 
-def solve(T_D: Array, params, *, n_minima: int = 4, coarse_step: float = 0.010,
-          refine_steps=(1e-3, 1e-4, 1e-5, 1e-6), half_width: int = 10,
-          d1_resolution: float | None = None) -> ThesisIKResult:
+def solve(
+    T_D: Array,
+    params,
+    *,
+    n_minima: int = 4,
+    coarse_step: float = 0.010,
+    refine_steps=(1e-3, 1e-4, 1e-5, 1e-6),
+    half_width: int = 10,
+    d1_resolution: float | None = None,
+) -> ThesisIKResult:
     """Thesis IK for one desired wrist pose ``T_D (4, 4)`` (translation in m).
 
     Args:
@@ -305,9 +313,15 @@ def solve(T_D: Array, params, *, n_minima: int = 4, coarse_step: float = 0.010,
       d1_resolution: if given, round the final d1 to this multiple (m) and re-solve
         (thesis: the rail's 0.01 mm); default: keep 0.001 mm precision.
     """
-    return _solve_jit(_check(T_D), _params(params), n_minima=int(n_minima),
-                      coarse_step=float(coarse_step), refine_steps=tuple(float(s) for s in refine_steps),
-                      half_width=int(half_width), d1_resolution=d1_resolution)
+    return _solve_jit(
+        _check(T_D),
+        _params(params),
+        n_minima=int(n_minima),
+        coarse_step=float(coarse_step),
+        refine_steps=tuple(float(s) for s in refine_steps),
+        half_width=int(half_width),
+        d1_resolution=d1_resolution,
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("batch_size", "options"))
@@ -315,9 +329,18 @@ def _solve_batch_jit(T_D, params, batch_size, options):
     return jax.lax.map(lambda T: _solve_impl(T, params, **dict(options)), T_D, batch_size=batch_size)
 
 
-def solve_batch(T_D: Array, params, *, chunk: int = 1024, batch_size: int = 64, n_minima: int = 4,
-                coarse_step: float = 0.010, refine_steps=(1e-3, 1e-4, 1e-5, 1e-6),
-                half_width: int = 10, d1_resolution: float | None = None) -> ThesisIKResult:
+def solve_batch(
+    T_D: Array,
+    params,
+    *,
+    chunk: int = 1024,
+    batch_size: int = 64,
+    n_minima: int = 4,
+    coarse_step: float = 0.010,
+    refine_steps=(1e-3, 1e-4, 1e-5, 1e-6),
+    half_width: int = 10,
+    d1_resolution: float | None = None,
+) -> ThesisIKResult:
     """:func:`solve` for a batch ``T_D (B, 4, 4)``; fields gain a leading axis ``B``.
 
     Targets go through one compiled program in chunks of ``chunk`` (the last one padded),
@@ -327,17 +350,23 @@ def solve_batch(T_D: Array, params, *, chunk: int = 1024, batch_size: int = 64, 
     T_D = _check(T_D)
     if T_D.ndim != 3:
         raise InputError(f"solve_batch expects (B, 4, 4) targets, got {T_D.shape}")
-    options = (("coarse_step", float(coarse_step)), ("d1_resolution", d1_resolution),
-               ("half_width", int(half_width)), ("n_minima", int(n_minima)),
-               ("refine_steps", tuple(float(s) for s in refine_steps)))
+    options = (
+        ("coarse_step", float(coarse_step)),
+        ("d1_resolution", d1_resolution),
+        ("half_width", int(half_width)),
+        ("n_minima", int(n_minima)),
+        ("refine_steps", tuple(float(s) for s in refine_steps)),
+    )
     B = T_D.shape[0]
     size = min(int(chunk), -(-B // batch_size) * batch_size)
     n_chunks = -(-B // size)
     pad = n_chunks * size - B
     T_all = jnp.concatenate([T_D, jnp.broadcast_to(T_D[:1], (pad, 4, 4))]) if pad else T_D
     p = _params(params)
-    parts = [_solve_batch_jit(T_all[c * size:(c + 1) * size], p, int(min(batch_size, size)), options)
-             for c in range(n_chunks)]
+    parts = [
+        _solve_batch_jit(T_all[c * size : (c + 1) * size], p, int(min(batch_size, size)), options)
+        for c in range(n_chunks)
+    ]
     return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:B], *parts)
 
 

@@ -172,38 +172,74 @@ PUBLISHED_PARAMS_THESIS_UNITS = {
     # Table 2.3, Link 1: m1 = 11.96, COM1 = (∓48.9, 168.7, -0.35),
     # I1 = [[416488, ±87026, ∓99], [., 118753, -1029], [., ., 477372]]
     "m1": 11.96,
-    "COM1x": -48.9, "COM1y": 168.7, "COM1z": -0.35,
-    "I1xx": 416488.0, "I1xy": 87026.0, "I1xz": -99.0,
-    "I1yy": 118753.0, "I1yz": -1029.0, "I1zz": 477372.0,
+    "COM1x": -48.9,
+    "COM1y": 168.7,
+    "COM1z": -0.35,
+    "I1xx": 416488.0,
+    "I1xy": 87026.0,
+    "I1xz": -99.0,
+    "I1yy": 118753.0,
+    "I1yz": -1029.0,
+    "I1zz": 477372.0,
     # Link 2: m2 = 6.74, COM2 = (0, -24.4, -18.5),
     # I2 = [[32534, ∓0.4, ±2.8], [., 27790, -124], [., ., 21409]]
     "m2": 6.74,
-    "COM2x": 0.0, "COM2y": -24.4, "COM2z": -18.5,
-    "I2xx": 32534.0, "I2xy": -0.4, "I2xz": 2.8,
-    "I2yy": 27790.0, "I2yz": -124.0, "I2zz": 21409.0,
+    "COM2x": 0.0,
+    "COM2y": -24.4,
+    "COM2z": -18.5,
+    "I2xx": 32534.0,
+    "I2xy": -0.4,
+    "I2xz": 2.8,
+    "I2yy": 27790.0,
+    "I2yz": -124.0,
+    "I2zz": 21409.0,
     # Link 3: m3 = 6.92, COM3 = (±309.1, -9.9, -24.2),
     # I3 = [[25647, ∓12214, ∓57919], [., 739345, 201], [., ., 737133]]
     "m3": 6.92,
-    "COM3x": 309.1, "COM3y": -9.9, "COM3z": -24.2,
-    "I3xx": 25647.0, "I3xy": -12214.0, "I3xz": -57919.0,
-    "I3yy": 739345.0, "I3yz": 201.0, "I3zz": 737133.0,
+    "COM3x": 309.1,
+    "COM3y": -9.9,
+    "COM3z": -24.2,
+    "I3xx": 25647.0,
+    "I3xy": -12214.0,
+    "I3xz": -57919.0,
+    "I3yy": 739345.0,
+    "I3yz": 201.0,
+    "I3zz": 737133.0,
     # Link 4: m4 = 2.32, COM4 = (∓0.96, 153.1, 0.97),
     # I4 = [[70283, ∓409, ∓11.8], [., 4644, 153], [., ., 68649]]
     "m4": 2.32,
-    "COM4x": -0.96, "COM4y": 153.1, "COM4z": 0.97,
-    "I4xx": 70283.0, "I4xy": -409.0, "I4xz": -11.8,
-    "I4yy": 4644.0, "I4yz": 153.0, "I4zz": 68649.0,
+    "COM4x": -0.96,
+    "COM4y": 153.1,
+    "COM4z": 0.97,
+    "I4xx": 70283.0,
+    "I4xy": -409.0,
+    "I4xz": -11.8,
+    "I4yy": 4644.0,
+    "I4yz": 153.0,
+    "I4zz": 68649.0,
     # Link 5: m5 = 2.34, COM5 = (∓10.2, 10.6, -51.0),
     # I5 = [[15021, ∓222, ±1081], [., 15032, 187], [., ., 3922]]
     "m5": 2.34,
-    "COM5x": -10.2, "COM5y": 10.6, "COM5z": -51.0,
-    "I5xx": 15021.0, "I5xy": -222.0, "I5xz": 1081.0,
-    "I5yy": 15032.0, "I5yz": 187.0, "I5zz": 3922.0,
+    "COM5x": -10.2,
+    "COM5y": 10.6,
+    "COM5z": -51.0,
+    "I5xx": 15021.0,
+    "I5xy": -222.0,
+    "I5xz": 1081.0,
+    "I5yy": 15032.0,
+    "I5yz": 187.0,
+    "I5zz": 3922.0,
     # Link 6: m6 = 0.34, COM6 = (0, 77.4, 0), I6 = diag(2203, 256, 2203)
     "m6": 0.34,
-    "COM6x": 0.0, "COM6y": 77.4, "COM6z": 0.0,
-    "I6xx": 2203.0, "I6xy": 0.0, "I6xz": 0.0,
-    "I6yy": 256.0, "I6yz": 0.0, "I6zz": 2203.0,
+    "COM6x": 0.0,
+    "COM6y": 77.4,
+    "COM6z": 0.0,
+    "I6xx": 2203.0,
+    "I6xy": 0.0,
+    "I6xz": 0.0,
+    "I6yy": 256.0,
+    "I6yz": 0.0,
+    "I6zz": 2203.0,
     # eq 2.28: g~ = [0 9810 0 0]^T mm/s^2
     "g": 9810.0,
 }
@@ -227,20 +263,30 @@ SI_FACTOR = {k: _si_factor(k) for k in PUBLISHED_PARAMS_THESIS_UNITS}
 #: The published parameters in SI (m, kg, kg m^2, m/s^2), thesis symbols as keys.
 #: Products of inertia keep the printed sign: Iixy = +integral(x y dm) (see docstring).
 #: (Computed as printed / round(1/SI_FACTOR) so that e.g. 350 mm -> 0.35 exactly.)
-PUBLISHED_PARAMS = {
-    k: v / round(1.0 / SI_FACTOR[k]) for k, v in PUBLISHED_PARAMS_THESIS_UNITS.items()
-}
+PUBLISHED_PARAMS = {k: v / round(1.0 / SI_FACTOR[k]) for k, v in PUBLISHED_PARAMS_THESIS_UNITS.items()}
 
 PARAM_UNITS_SI = {
-    k: ("m" if (k.startswith("L") or k.startswith("COM")) else
-        "kg m^2" if k.startswith("I") else
-        "kg" if k.startswith("m") else "m/s^2")
+    k: (
+        "m"
+        if (k.startswith("L") or k.startswith("COM"))
+        else "kg m^2"
+        if k.startswith("I")
+        else "kg"
+        if k.startswith("m")
+        else "m/s^2"
+    )
     for k in PUBLISHED_PARAMS
 }
 PARAM_UNITS_THESIS = {
-    k: ("mm" if (k.startswith("L") or k.startswith("COM")) else
-        "kg mm^2" if k.startswith("I") else
-        "kg" if k.startswith("m") else "mm/s^2")
+    k: (
+        "mm"
+        if (k.startswith("L") or k.startswith("COM"))
+        else "kg mm^2"
+        if k.startswith("I")
+        else "kg"
+        if k.startswith("m")
+        else "mm/s^2"
+    )
     for k in PUBLISHED_PARAMS
 }
 
@@ -255,24 +301,72 @@ JOINT_TYPES = ("prismatic", "revolute", "revolute", "revolute", "revolute", "rev
 #: theta_i [as printed] and machine-friendly offsets.  Lengths are symbols of
 #: Table 2.2 (look them up in PUBLISHED_PARAMS); "d1" is the prismatic variable.
 DH_TABLE = (
-    {"i": 1, "alpha_prev": 0.0, "a_prev": "0", "d": "d1", "theta": "0",
-     "theta_offset": 0.0, "joint": "d1", "type": "prismatic",
-     "printed": ("0", "0", "d1(t)", "0")},
-    {"i": 2, "alpha_prev": +math.pi / 2, "a_prev": "0", "d": "0", "theta": "theta2",
-     "theta_offset": 0.0, "joint": "theta2", "type": "revolute",
-     "printed": ("0", "±pi/2", "0", "theta2(t)")},
-    {"i": 3, "alpha_prev": -math.pi / 2, "a_prev": "0", "d": "0",
-     "theta": "-pi/2 + theta3", "theta_offset": -math.pi / 2, "joint": "theta3",
-     "type": "revolute", "printed": ("0", "-pi/2", "0", "-pi/2 + theta3(t)")},
-    {"i": 4, "alpha_prev": 0.0, "a_prev": "L1", "d": "0", "theta": "theta4",
-     "theta_offset": 0.0, "joint": "theta4", "type": "revolute",
-     "printed": ("L1", "0", "0", "theta4(t)")},
-    {"i": 5, "alpha_prev": -math.pi / 2, "a_prev": "0", "d": "L2", "theta": "theta5",
-     "theta_offset": 0.0, "joint": "theta5", "type": "revolute",
-     "printed": ("0", "∓pi/2", "±L2", "theta5(t)")},
-    {"i": 6, "alpha_prev": +math.pi / 2, "a_prev": "0", "d": "0", "theta": "theta6",
-     "theta_offset": 0.0, "joint": "theta6", "type": "revolute",
-     "printed": ("0", "±pi/2", "0", "theta6(t)")},
+    {
+        "i": 1,
+        "alpha_prev": 0.0,
+        "a_prev": "0",
+        "d": "d1",
+        "theta": "0",
+        "theta_offset": 0.0,
+        "joint": "d1",
+        "type": "prismatic",
+        "printed": ("0", "0", "d1(t)", "0"),
+    },
+    {
+        "i": 2,
+        "alpha_prev": +math.pi / 2,
+        "a_prev": "0",
+        "d": "0",
+        "theta": "theta2",
+        "theta_offset": 0.0,
+        "joint": "theta2",
+        "type": "revolute",
+        "printed": ("0", "±pi/2", "0", "theta2(t)"),
+    },
+    {
+        "i": 3,
+        "alpha_prev": -math.pi / 2,
+        "a_prev": "0",
+        "d": "0",
+        "theta": "-pi/2 + theta3",
+        "theta_offset": -math.pi / 2,
+        "joint": "theta3",
+        "type": "revolute",
+        "printed": ("0", "-pi/2", "0", "-pi/2 + theta3(t)"),
+    },
+    {
+        "i": 4,
+        "alpha_prev": 0.0,
+        "a_prev": "L1",
+        "d": "0",
+        "theta": "theta4",
+        "theta_offset": 0.0,
+        "joint": "theta4",
+        "type": "revolute",
+        "printed": ("L1", "0", "0", "theta4(t)"),
+    },
+    {
+        "i": 5,
+        "alpha_prev": -math.pi / 2,
+        "a_prev": "0",
+        "d": "L2",
+        "theta": "theta5",
+        "theta_offset": 0.0,
+        "joint": "theta5",
+        "type": "revolute",
+        "printed": ("0", "∓pi/2", "±L2", "theta5(t)"),
+    },
+    {
+        "i": 6,
+        "alpha_prev": +math.pi / 2,
+        "a_prev": "0",
+        "d": "0",
+        "theta": "theta6",
+        "theta_offset": 0.0,
+        "joint": "theta6",
+        "type": "revolute",
+        "printed": ("0", "±pi/2", "0", "theta6(t)"),
+    },
 )
 
 # ---------------------------------------------------------------------------

@@ -271,8 +271,8 @@ IDENTIFICATION = IdentificationSpec.from_names(
     physical=lambda theta, params: jnp.exp(theta),
     physical_inverse=lambda params: jnp.log(jnp.asarray([params["m"]], float)),
     note="pi = (m,): tau = m * tau_hat(q, qd, qdd), rank 1; no potential energy (static data "
-         "identify nothing); uniform line density m/d (no per-section masses); the section "
-         "radius r drops out of the planar energy; m = exp(theta) > 0",
+    "identify nothing); uniform line density m/d (no per-section masses); the section "
+    "radius r drops out of the planar energy; m = exp(theta) > 0",
 )
 
 

@@ -61,18 +61,48 @@ DEG = math.pi / 180.0
 # Tables 5.2–5.4 (SI; α, β converted from degrees), keyed by the thesis's symbols
 # (Table 5.4's D_i' are the rotor dampings Dr_i of eq 5.75).
 PARAMS: Dict[str, float] = {
-    "L1": 1.0, "L2": 1.0, "L3": 1.0, "L4": 1.0, "L5": 1.5,
-    "d0": 1.8, "g5": 0.75, "d5": 0.8, "alpha": 20.0 * DEG, "beta": 7.0 * DEG,
-    "m1L": 10.0, "m2L": 10.0, "m3L": 10.0, "m4L": 10.0, "m5L": 15.0,
-    "m1A": 1.2, "m2A": 1.2, "m3A": 1.2,
-    "I1r": 7.0e-5, "I2r": 8.0e-5, "I3r": 9.0e-5,
-    "r1": 100.0, "r2": 100.0, "r3": 100.0,
-    "D1": 0.0355, "D2": 0.0379, "D3": 0.0402, "D4": 0.0200, "D5": 0.0200, "D6": 0.0200,
-    "Dr1": 0.0003, "Dr2": 0.0003, "Dr3": 0.0003,
-    "K1": 5000.0, "K2": 5000.0, "K3": 5000.0,
+    "L1": 1.0,
+    "L2": 1.0,
+    "L3": 1.0,
+    "L4": 1.0,
+    "L5": 1.5,
+    "d0": 1.8,
+    "g5": 0.75,
+    "d5": 0.8,
+    "alpha": 20.0 * DEG,
+    "beta": 7.0 * DEG,
+    "m1L": 10.0,
+    "m2L": 10.0,
+    "m3L": 10.0,
+    "m4L": 10.0,
+    "m5L": 15.0,
+    "m1A": 1.2,
+    "m2A": 1.2,
+    "m3A": 1.2,
+    "I1r": 7.0e-5,
+    "I2r": 8.0e-5,
+    "I3r": 9.0e-5,
+    "r1": 100.0,
+    "r2": 100.0,
+    "r3": 100.0,
+    "D1": 0.0355,
+    "D2": 0.0379,
+    "D3": 0.0402,
+    "D4": 0.0200,
+    "D5": 0.0200,
+    "D6": 0.0200,
+    "Dr1": 0.0003,
+    "Dr2": 0.0003,
+    "Dr3": 0.0003,
+    "K1": 5000.0,
+    "K2": 5000.0,
+    "K3": 5000.0,
     # --- CHOSEN: the thesis gives no values for these (override freely) ---------------
     # centroidal inertias: slender rods m L²/12 (links 1–4) and a rod of length L5 (link 5)
-    "I1zz": 10.0 / 12.0, "I2zz": 10.0 / 12.0, "I3zz": 10.0 / 12.0, "I4zz": 10.0 / 12.0,
+    "I1zz": 10.0 / 12.0,
+    "I2zz": 10.0 / 12.0,
+    "I3zz": 10.0 / 12.0,
+    "I4zz": 10.0 / 12.0,
     "I5zz": 15.0 * 1.5**2 / 12.0,
     "g": 9.81,
 }
@@ -103,8 +133,7 @@ def _e(angle):
 
 def absolute_angles(theta):
     """Absolute link angles ``(θ1, θ2, θ13, θ24, θ135)`` of links 1–5 (rad)."""
-    return jnp.stack([theta[0], theta[1], theta[0] + theta[2], theta[1] + theta[3],
-                      theta[0] + theta[2] + theta[4]])
+    return jnp.stack([theta[0], theta[1], theta[0] + theta[2], theta[1] + theta[3], theta[0] + theta[2] + theta[4]])
 
 
 def joint_points(theta, p):
@@ -117,9 +146,15 @@ def joint_points(theta, p):
     D = B + p["L2"] * _e(a2)
     E = C + p["L3"] * _e(a13)
     return {
-        "A": A, "B": B, "C": C, "D": D, "E": E,
-        "F1": E + p["L5"] * _e(a135), "F2": D + p["L4"] * _e(a24),
-        "P": E + p["d5"] * _e(a135 + p["alpha"]), "G5": E + p["g5"] * _e(a135 + p["beta"]),
+        "A": A,
+        "B": B,
+        "C": C,
+        "D": D,
+        "E": E,
+        "F1": E + p["L5"] * _e(a135),
+        "F2": D + p["L4"] * _e(a24),
+        "P": E + p["d5"] * _e(a135 + p["alpha"]),
+        "G5": E + p["g5"] * _e(a135 + p["beta"]),
     }
 
 
@@ -140,6 +175,7 @@ def _pose(angle_fn, origin_fn):
     def pose(q):
         o = origin_fn(q)
         return rotation_about(Z_AXIS, angle_fn(q)), jnp.concatenate([o, jnp.zeros(1, o.dtype)])
+
     return pose
 
 
@@ -148,6 +184,7 @@ def _bodies(p, dtype):
 
     Each pose function computes only its own frame (small graphs compile fast).
     """
+
     def rod(m, length, izz):
         com = jnp.stack([length / 2, 0.0 * length, 0.0 * length]).astype(dtype)
         return m, com, parallel_axis(jnp.diag(jnp.stack([0.0 * izz, 0.0 * izz, izz])).astype(dtype), m, com)
@@ -164,8 +201,7 @@ def _bodies(p, dtype):
     pose5 = lambda q: frame(q[0] + q[2] + q[4], C_of(q) + p["L3"] * _e(q[0] + q[2]))  # noqa: E731
     pose_rotor3 = lambda q: frame(q[0], C_of(q))  # noqa: E731
     com5 = p["g5"] * jnp.stack([jnp.cos(p["beta"]), jnp.sin(p["beta"]), 0.0 * p["beta"]]).astype(dtype)
-    I5 = parallel_axis(jnp.diag(jnp.stack([0.0 * p["I5zz"], 0.0 * p["I5zz"], p["I5zz"]])).astype(dtype),
-                       p["m5L"], com5)
+    I5 = parallel_axis(jnp.diag(jnp.stack([0.0 * p["I5zz"], 0.0 * p["I5zz"], p["I5zz"]])).astype(dtype), p["m5L"], com5)
     z3 = jnp.zeros(3, dtype)
     Ir3 = jnp.diag(jnp.stack([0.0 * p["I3r"], 0.0 * p["I3r"], p["I3r"]])).astype(dtype)
     return [
@@ -222,9 +258,14 @@ def lagrangian_planar(q, qd, p):
     vC = p["L1"] * w[0] * nrm(a[0])
     vD = p["L2"] * w[1] * nrm(a[1])
     vE = vC + p["L3"] * w[2] * nrm(a[2])
-    v_com = [0.5 * p["L1"] * w[0] * nrm(a[0]), 0.5 * p["L2"] * w[1] * nrm(a[1]),
-             vC + 0.5 * p["L3"] * w[2] * nrm(a[2]), vD + 0.5 * p["L4"] * w[3] * nrm(a[3]),
-             vE + p["g5"] * w[4] * nrm(a[4] + p["beta"]), vC]
+    v_com = [
+        0.5 * p["L1"] * w[0] * nrm(a[0]),
+        0.5 * p["L2"] * w[1] * nrm(a[1]),
+        vC + 0.5 * p["L3"] * w[2] * nrm(a[2]),
+        vD + 0.5 * p["L4"] * w[3] * nrm(a[3]),
+        vE + p["g5"] * w[4] * nrm(a[4] + p["beta"]),
+        vC,
+    ]
     masses = [p["m1L"], p["m2L"], p["m3L"], p["m4L"], p["m5L"], p["m3A"]]
     izz = [p["I1zz"], p["I2zz"], p["I3zz"], p["I4zz"], p["I5zz"], p["I3r"]]
     rates = [w[0], w[1], w[2], w[3], w[4], w[0]]
@@ -232,8 +273,14 @@ def lagrangian_planar(q, qd, p):
     T = T + 0.5 * jnp.sum(rotor_inertias(p) * qd[5:] ** 2)
     yC, yD = p["L1"] * jnp.sin(a[0]), p["L2"] * jnp.sin(a[1])
     yE = yC + p["L3"] * jnp.sin(a[2])
-    heights = [0.5 * p["L1"] * jnp.sin(a[0]), 0.5 * p["L2"] * jnp.sin(a[1]), yC + 0.5 * p["L3"] * jnp.sin(a[2]),
-               yD + 0.5 * p["L4"] * jnp.sin(a[3]), yE + p["g5"] * jnp.sin(a[4] + p["beta"]), yC]
+    heights = [
+        0.5 * p["L1"] * jnp.sin(a[0]),
+        0.5 * p["L2"] * jnp.sin(a[1]),
+        yC + 0.5 * p["L3"] * jnp.sin(a[2]),
+        yD + 0.5 * p["L4"] * jnp.sin(a[3]),
+        yE + p["g5"] * jnp.sin(a[4] + p["beta"]),
+        yC,
+    ]
     V = p["g"] * sum(m * y for m, y in zip(masses, heights))
     return T - V - 0.5 * jnp.sum(stiffness(p) * (q[5:] - q[:3]) ** 2)
 
@@ -241,8 +288,13 @@ def lagrangian_planar(q, qd, p):
 def dissipation(qd, p):
     """Rayleigh dissipation function D (W) of eq 5.77."""
     rel = qd[:3] - qd[5:]
-    return 0.5 * (jnp.sum(drive_damping(p) * rel**2) + p["D4"] * qd[3] ** 2 + p["D5"] * qd[4] ** 2
-                  + p["D6"] * (qd[3] - qd[4]) ** 2 + jnp.sum(rotor_damping(p) * qd[5:] ** 2))
+    return 0.5 * (
+        jnp.sum(drive_damping(p) * rel**2)
+        + p["D4"] * qd[3] ** 2
+        + p["D5"] * qd[4] ** 2
+        + p["D6"] * (qd[3] - qd[4]) ** 2
+        + jnp.sum(rotor_damping(p) * qd[5:] ** 2)
+    )
 
 
 def passive_force(q, qd, p):
@@ -280,8 +332,9 @@ def constrained_qdd(system: System, q, qd, u, p, baumgarte: float = 50.0):
     Lagrange multipliers with Baumgarte stabilisation at ``baumgarte`` rad/s (critically
     damped); λ are the x, y joint forces at F (N), acting on leg 1 as +λ and leg 2 as −λ.
     """
-    return constrained_forward_dynamics(system.lagrangian, constraints, q, qd, u, p,
-                                        system.force, system.input_map, baumgarte)
+    return constrained_forward_dynamics(
+        system.lagrangian, constraints, q, qd, u, p, system.force, system.input_map, baumgarte
+    )
 
 
 # ---------------------------------------------------------------------------- kinematics
@@ -385,7 +438,8 @@ def check_not_singular(q, p, threshold: float = 1e-3, where: str = "configuratio
             deg = ", ".join(f"{v:.2f}" for v in (jnp.asarray(q[:5]) / DEG).tolist())
             raise SingularityError(
                 f"{where} is at the {name} singularity (margin {margins[name]:.2e} < {threshold:g}) "
-                f"at theta = ({deg}) deg")
+                f"at theta = ({deg}) deg"
+            )
 
 
 # ------------------------------------------------------------------------ initial state
@@ -445,9 +499,36 @@ def sample_configurations(key, shape=(), p=None):
 #: Kept known (they enter non-linearly): lengths L1..L5, d0, gear ratios r_i (squared: r²I^r,
 #: r²D^r), g; d5 and α do not enter the dynamics (tip kinematics only).
 IDENTIFICATION_NAMES = (
-    "m1L", "I1zz", "m2L", "I2zz", "m3L", "I3zz", "m4L", "I4zz", "m5L", "h5x", "h5y", "I5E",
-    "m1A", "m2A", "m3A", "I1r", "I2r", "I3r", "K1", "K2", "K3",
-    "D1", "D2", "D3", "D4", "D5", "D6", "Dr1", "Dr2", "Dr3",
+    "m1L",
+    "I1zz",
+    "m2L",
+    "I2zz",
+    "m3L",
+    "I3zz",
+    "m4L",
+    "I4zz",
+    "m5L",
+    "h5x",
+    "h5y",
+    "I5E",
+    "m1A",
+    "m2A",
+    "m3A",
+    "I1r",
+    "I2r",
+    "I3r",
+    "K1",
+    "K2",
+    "K3",
+    "D1",
+    "D2",
+    "D3",
+    "D4",
+    "D5",
+    "D6",
+    "Dr1",
+    "Dr2",
+    "Dr3",
 )
 _DIRECT = tuple(k for k in IDENTIFICATION_NAMES if k not in ("h5x", "h5y", "I5E"))
 
@@ -534,10 +615,10 @@ IDENTIFICATION = IdentificationSpec(
     physical_inverse=_physical_inverse,
     projection=identification_projection,
     note="links 1-4: mass + centroidal inertia (COM at mid-length assumed); link 5: m5L, "
-         "h5 = m5L*g5*(cos beta, sin beta), I5E = I5zz + m5L*g5^2 (g5, beta enter tau "
-         "non-linearly: reparametrized); rotor carriers, rotor inertias, springs, dampers. "
-         "Known: lengths, gear ratios (enter squared), g. Identified on the closed chain "
-         "through P = W^T (no constraint forces): link rows = 0, rotor rows = u.",
+    "h5 = m5L*g5*(cos beta, sin beta), I5E = I5zz + m5L*g5^2 (g5, beta enter tau "
+    "non-linearly: reparametrized); rotor carriers, rotor inertias, springs, dampers. "
+    "Known: lengths, gear ratios (enter squared), g. Identified on the closed chain "
+    "through P = W^T (no constraint forces): link rows = 0, rotor rows = u.",
 )
 
 _SYSTEMS: Dict[tuple, System] = {}

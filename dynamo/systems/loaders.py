@@ -74,12 +74,17 @@ class _Link:
 # rotations
 # ---------------------------------------------------------------------------------------
 
+
 def _rpy(r: float, p: float, y: float) -> np.ndarray:
     """URDF's fixed-axis roll-pitch-yaw: ``Rz(y) Ry(p) Rx(r)``."""
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def _axis_angle(axis, angle: float) -> np.ndarray:
@@ -90,14 +95,19 @@ def _axis_angle(axis, angle: float) -> np.ndarray:
 
 def _quat(q) -> np.ndarray:
     w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------
 # URDF
 # ---------------------------------------------------------------------------------------
+
 
 def _floats(el, attr: str, default: str, n: int, where: str) -> np.ndarray:
     text = el.get(attr, default) if el is not None else default
@@ -149,8 +159,13 @@ def _parse_urdf(text: str, where: str):
             link.mass = _number(inertial.find("mass"), "value", 0.0, lw + " <mass>")
             ie = inertial.find("inertia")
             get = lambda k: _number(ie, k, 0.0, lw + " <inertia>")  # noqa: E731
-            I = np.array([[get("ixx"), get("ixy"), get("ixz")], [get("ixy"), get("iyy"), get("iyz")],  # noqa: E741
-                          [get("ixz"), get("iyz"), get("izz")]])
+            I = np.array(
+                [
+                    [get("ixx"), get("ixy"), get("ixz")],
+                    [get("ixy"), get("iyy"), get("iyz")],  # noqa: E741
+                    [get("ixz"), get("iyz"), get("izz")],
+                ]
+            )
             link.com, link.inertia = p, R @ I @ R.T
         links[name] = link
     if not links:
@@ -166,13 +181,17 @@ def _parse_urdf(text: str, where: str):
             if ln not in links:
                 raise InputError(f"{jw}: its {role} link {ln!r} is not a <link> of the file")
         if jtype in ("floating", "planar"):
-            raise InputError(f"{jw} is {jtype}; only revolute, continuous, prismatic and fixed joints are supported "
-                             "(a fixed base: replace the floating joint by a fixed one, or remove it)")
+            raise InputError(
+                f"{jw} is {jtype}; only revolute, continuous, prismatic and fixed joints are supported "
+                "(a fixed base: replace the floating joint by a fixed one, or remove it)"
+            )
         if jtype not in ("revolute", "continuous", "prismatic", "fixed"):
             raise InputError(f"{jw} has type {jtype!r}; expected revolute, continuous, prismatic or fixed")
         if links[child].parent is not None:
-            raise InputError(f"{where}: link {child!r} has two parent joints ({links[child].joint.name!r} and "
-                             f"{name!r}); the file is not a tree")
+            raise InputError(
+                f"{where}: link {child!r} has two parent joints ({links[child].joint.name!r} and "
+                f"{name!r}); the file is not a tree"
+            )
         R, p = _origin(el, jw)
         axis = _floats(el.find("axis"), "xyz", "1 0 0", 3, jw + " <axis>")
         if jtype != "fixed":
@@ -187,8 +206,11 @@ def _parse_urdf(text: str, where: str):
         j.damping = _number(dyn, "damping", 0.0, jw + " <dynamics>")
         j.friction = _number(dyn, "friction", 0.0, jw + " <dynamics>")
         if mimic is not None:
-            j.mimic = (mimic.get("joint"), _number(mimic, "multiplier", 1.0, jw + " <mimic>"),
-                       _number(mimic, "offset", 0.0, jw + " <mimic>"))
+            j.mimic = (
+                mimic.get("joint"),
+                _number(mimic, "multiplier", 1.0, jw + " <mimic>"),
+                _number(mimic, "offset", 0.0, jw + " <mimic>"),
+            )
         links[child].parent, links[child].joint = parent, j
     return root.get("name") or "robot", links
 
@@ -196,6 +218,7 @@ def _parse_urdf(text: str, where: str):
 # ---------------------------------------------------------------------------------------
 # the tree: fuse fixed joints, number the moving bodies, check the physics
 # ---------------------------------------------------------------------------------------
+
 
 def _check_body(link_name: str, fused, mass: float, com: np.ndarray, inertia_c: np.ndarray, where: str) -> None:
     """A moving body (its link and the links fused into it), as the dynamics sees it: the
@@ -207,19 +230,30 @@ def _check_body(link_name: str, fused, mass: float, com: np.ndarray, inertia_c: 
     tol = max(_INERTIA_TOL * w.max(initial=0.0), 1e-12)
     what = f"link {link_name!r}" + (f" (with {', '.join(repr(x) for x in fused[:4])} fused into it)" if fused else "")
     if w.min() < -tol or 2 * w.max() > w.sum() + tol:
-        raise InputError(f"{where}: {what} has a non-physical inertia (principal moments "
-                         f"{', '.join(f'{x:.4g}' for x in w)} kg m² about its centre of mass: they must be >= 0 and "
-                         "satisfy the triangle inequalities I1 <= I2 + I3; check_inertia=False loads it as written)")
+        raise InputError(
+            f"{where}: {what} has a non-physical inertia (principal moments "
+            f"{', '.join(f'{x:.4g}' for x in w)} kg m² about its centre of mass: they must be >= 0 and "
+            "satisfy the triangle inequalities I1 <= I2 + I3; check_inertia=False loads it as written)"
+        )
     if mass == 0 and w.max() > tol:
         raise InputError(f"{where}: {what} has no mass but a non-zero inertia; check_inertia=False loads it as written")
 
 
-def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: str,
-                source: Optional[Tuple[str, str]], friction_velocity: float, check_inertia: bool = True) -> System:
+def _build_tree(
+    name: str,
+    links: Dict[str, _Link],
+    where: str,
+    gravity,
+    mimic: str,
+    source: Optional[Tuple[str, str]],
+    friction_velocity: float,
+    check_inertia: bool = True,
+) -> System:
     roots = [ln for ln, link in links.items() if link.parent is None]
     if len(roots) != 1:
-        raise InputError(f"{where}: expected one root link, found {len(roots)} ({', '.join(roots[:6])}); "
-                         "the file is not one tree")
+        raise InputError(
+            f"{where}: expected one root link, found {len(roots)} ({', '.join(roots[:6])}); the file is not one tree"
+        )
     for link in links.values():
         if link.mass < 0:
             raise InputError(f"{where}: link {link.name!r} has negative mass {link.mass:g} kg")
@@ -252,8 +286,10 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
             order.append(c)
     unreached = [ln for ln in links if ln not in seen]
     if unreached:
-        raise InputError(f"{where}: link(s) {', '.join(unreached[:6])} are not connected to the root "
-                         f"{roots[0]!r} (a cycle?); the file is not a tree")
+        raise InputError(
+            f"{where}: link(s) {', '.join(unreached[:6])} are not connected to the root "
+            f"{roots[0]!r} (a cycle?); the file is not a tree"
+        )
     if not bodies:
         raise InputError(f"{where}: the robot has no revolute, continuous or prismatic joint")
     n = len(bodies)
@@ -279,8 +315,10 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
     sub_m, sub_I = m_b.copy(), np.array([np.trace(x) for x in I_b])
     for i in reversed(range(n)):
         if sub_m[i] == 0 and sub_I[i] == 0:
-            raise InputError(f"{where}: joint {bodies[i]['joint'].name!r} moves link {bodies[i]['link']!r}, which "
-                             "(with everything attached to it) has no mass or inertia, so M is singular")
+            raise InputError(
+                f"{where}: joint {bodies[i]['joint'].name!r} moves link {bodies[i]['link']!r}, which "
+                "(with everything attached to it) has no mass or inertia, so M is singular"
+            )
         p = bodies[i]["parent"]
         if p >= 0:
             sub_m[p] += sub_m[i]
@@ -297,8 +335,13 @@ def _build_tree(name: str, links: Dict[str, _Link], where: str, gravity, mimic: 
         params.update({f"{ln}/{key}": float(I_b[i][r, s]) for key, (r, s) in zip(INERTIAL_KEYS[4:], TENSOR_INDEX)})
     for b in bodies:
         j = b["joint"]
-        params.update({f"{j.name}/armature": float(j.armature), f"{j.name}/damping": float(j.damping),
-                       f"{j.name}/friction": float(j.friction)})
+        params.update(
+            {
+                f"{j.name}/armature": float(j.armature),
+                f"{j.name}/damping": float(j.damping),
+                f"{j.name}/friction": float(j.friction),
+            }
+        )
     g = np.asarray(GRAVITY if gravity is None else gravity, float)
     if g.shape != (3,) or not np.all(np.isfinite(g)):
         raise InputError(f"gravity must be 3 finite numbers (m/s², base frame), got {gravity!r}")
@@ -360,17 +403,28 @@ def _coupled(tree: RigidTree, system: System, mimics, where: str) -> System:
     full_kinematics = system.kinematics
     kinematics = FunctionKinematics(
         {f: (lambda q, p, f=f: full_kinematics.pose(expand(q, q)[0], f, p)) for f in full_kinematics.frame_names},
-        n_dof=len(free), name=tree.name, uses_params=False)
+        n_dof=len(free),
+        name=tree.name,
+        uses_params=False,
+    )
 
     def sample_q(key, shape=()):
         """Leader configurations uniform in their joint limits."""
         return sample_full(key, shape)[..., free]
 
-    return System(lagrangian, q_names=tuple(tree.joint_names[i] for i in free), params=tree.params,
-                  name=tree.name, param_units=system.param_units, force=force if system.force else None,
-                  positive_params=system.positive_params,
-                  description=f"{system.description}, mimic joints coupled ({', '.join(mimics)})",
-                  sample_q=sample_q, identification=system.identification, kinematics=kinematics)
+    return System(
+        lagrangian,
+        q_names=tuple(tree.joint_names[i] for i in free),
+        params=tree.params,
+        name=tree.name,
+        param_units=system.param_units,
+        force=force if system.force else None,
+        positive_params=system.positive_params,
+        description=f"{system.description}, mimic joints coupled ({', '.join(mimics)})",
+        sample_q=sample_q,
+        identification=system.identification,
+        kinematics=kinematics,
+    )
 
 
 def _read(path_or_text: str, kind: str) -> Tuple[str, str, Optional[str]]:
@@ -386,9 +440,15 @@ def _read(path_or_text: str, kind: str) -> Tuple[str, str, Optional[str]]:
         return f.read(), f"{kind.upper()} file {os.path.basename(s)!r}", s
 
 
-def from_urdf(path_or_xml, *, gravity: Optional[Sequence[float]] = None, mimic: str = "independent",
-              friction_velocity: float = FRICTION_VELOCITY, check_inertia: bool = True,
-              name: Optional[str] = None) -> System:
+def from_urdf(
+    path_or_xml,
+    *,
+    gravity: Optional[Sequence[float]] = None,
+    mimic: str = "independent",
+    friction_velocity: float = FRICTION_VELOCITY,
+    check_inertia: bool = True,
+    name: Optional[str] = None,
+) -> System:
     """A :class:`System` from a URDF file path or URDF text.
 
     Args:
@@ -423,6 +483,7 @@ def from_urdf(path_or_xml, *, gravity: Optional[Sequence[float]] = None, mimic: 
 # MJCF, through MuJoCo's compiler
 # ---------------------------------------------------------------------------------------
 
+
 def strip_meshes(text: str) -> Tuple[str, List[str]]:
     """The MJCF without mesh assets and mesh geoms; the bodies that lost a mesh geom."""
     root = ET.fromstring(text)
@@ -447,8 +508,13 @@ def strip_meshes(text: str) -> Tuple[str, List[str]]:
     return ET.tostring(root, encoding="unicode"), touched
 
 
-def from_mjcf(path_or_xml, *, gravity: Optional[Sequence[float]] = None,
-              friction_velocity: float = FRICTION_VELOCITY, name: Optional[str] = None) -> System:
+def from_mjcf(
+    path_or_xml,
+    *,
+    gravity: Optional[Sequence[float]] = None,
+    friction_velocity: float = FRICTION_VELOCITY,
+    name: Optional[str] = None,
+) -> System:
     """A :class:`System` from an MJCF file path or MJCF text, compiled by MuJoCo (needs the
     ``mujoco`` package). Mesh files that are missing are skipped (their geoms dropped) unless
     a body's inertia came from one. Arguments and result as :func:`from_urdf` and
@@ -458,7 +524,7 @@ def from_mjcf(path_or_xml, *, gravity: Optional[Sequence[float]] = None,
     mujoco = require("mujoco", "from_mjcf")
     text, where, path = _read(path_or_xml, "mjcf")
     try:
-        model = (mujoco.MjModel.from_xml_path(path) if path else mujoco.MjModel.from_xml_string(text))
+        model = mujoco.MjModel.from_xml_path(path) if path else mujoco.MjModel.from_xml_string(text)
     except ValueError as err:
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         if "<mesh" not in text and "<hfield" not in text and "<texture" not in text:
@@ -468,8 +534,10 @@ def from_mjcf(path_or_xml, *, gravity: Optional[Sequence[float]] = None,
         except ET.ParseError as perr:
             raise InputError(f"{where} is not valid XML: {perr}") from None
         if touched:
-            raise InputError(f"{where}: body {touched[0]!r} takes its inertia from a mesh that cannot be read "
-                             f"({message}); give it an <inertial> or the mesh file")
+            raise InputError(
+                f"{where}: body {touched[0]!r} takes its inertia from a mesh that cannot be read "
+                f"({message}); give it an <inertial> or the mesh file"
+            )
         try:
             model = mujoco.MjModel.from_xml_string(stripped)
         except ValueError as err2:
@@ -482,8 +550,13 @@ def from_mjcf(path_or_xml, *, gravity: Optional[Sequence[float]] = None,
     return _from_model(model, name or "robot", where, gravity, friction_velocity, ("mjcf", text))
 
 
-def from_mujoco(model, *, gravity: Optional[Sequence[float]] = None,
-                friction_velocity: float = FRICTION_VELOCITY, name: Optional[str] = None) -> System:
+def from_mujoco(
+    model,
+    *,
+    gravity: Optional[Sequence[float]] = None,
+    friction_velocity: float = FRICTION_VELOCITY,
+    name: Optional[str] = None,
+) -> System:
     """A :class:`System` from a compiled ``mujoco.MjModel``: bodies, hinge and slide joints,
     inertials, ``armature``, ``damping`` and ``frictionloss``, gravity ``opt.gravity``, all
     read from the model's float64 arrays. A body with several joints becomes a chain of
@@ -521,13 +594,22 @@ def _from_model(m, name, where, gravity, friction_velocity, source) -> System:
             t = m.jnt_type[j]
             if t == mujoco.mjtJoint.mjJNT_FREE or t == mujoco.mjtJoint.mjJNT_BALL:
                 kind = "free" if t == mujoco.mjtJoint.mjJNT_FREE else "ball"
-                raise InputError(f"{where}: joint {joint_name(j)!r} of body {bn!r} is a {kind} joint; only hinge and "
-                                 "slide joints are supported (a fixed base: remove the free joint)")
+                raise InputError(
+                    f"{where}: joint {joint_name(j)!r} of body {bn!r} is a {kind} joint; only hinge and "
+                    "slide joints are supported (a fixed base: remove the free joint)"
+                )
             dof = int(m.jnt_dofadr[j])
-            jt = _Joint(joint_name(j), "revolute" if t == mujoco.mjtJoint.mjJNT_HINGE else "prismatic",
-                        np.eye(3), np.zeros(3), np.array(m.jnt_axis[j], float), np.array(m.jnt_pos[j], float),
-                        armature=float(m.dof_armature[dof]), damping=float(m.dof_damping[dof]),
-                        friction=float(m.dof_frictionloss[dof]))
+            jt = _Joint(
+                joint_name(j),
+                "revolute" if t == mujoco.mjtJoint.mjJNT_HINGE else "prismatic",
+                np.eye(3),
+                np.zeros(3),
+                np.array(m.jnt_axis[j], float),
+                np.array(m.jnt_pos[j], float),
+                armature=float(m.dof_armature[dof]),
+                damping=float(m.dof_damping[dof]),
+                friction=float(m.dof_frictionloss[dof]),
+            )
             if m.jnt_limited[j]:
                 jt.lower, jt.upper = (float(x) for x in m.jnt_range[j])
             chain.append(jt)

@@ -203,10 +203,22 @@ def workspace_sample(key, shape=()):
 # -- identification ---------------------------------------------------------------------
 # The torques are linear in the masses and inertias; lengths and g are fixed geometry.
 INERTIAL_PARAMS = (
-    "ma", "Iaxx", "Iayy", "Iazz",
-    "mc", "Icxx", "Icyy", "Iczz",
-    "mbe", "Ibexx", "Ibeyy", "Ibezz",
-    "mdf", "Idfxx", "Idfyy", "Idfzz",
+    "ma",
+    "Iaxx",
+    "Iayy",
+    "Iazz",
+    "mc",
+    "Icxx",
+    "Icyy",
+    "Iczz",
+    "mbe",
+    "Ibexx",
+    "Ibeyy",
+    "Ibezz",
+    "mdf",
+    "Idfxx",
+    "Idfyy",
+    "Idfzz",
     "Ibaseyy",
 )
 N_PHYSICAL_THETA = 19
@@ -268,13 +280,33 @@ def physical_parameters_inverse(params, rigid_fraction: float = 0.98):
     theta = jnp.concatenate(thetas + [jnp.log(jnp.stack([rotor_be, rotor_df, jnp.asarray(p["Ibaseyy"], float)]))])
     if is_concrete(theta) and not bool(jnp.all(jnp.isfinite(theta))):
         # a log of a non-positive mass, central second moment or rotor inertia
-        parts = ("A", "A", "A", "A", "C", "C", "C", "C", "BE", "BE", "BE", "BE", "DF", "DF", "DF", "DF",
-                 "BE rotor", "DF rotor", "base")
+        parts = (
+            "A",
+            "A",
+            "A",
+            "A",
+            "C",
+            "C",
+            "C",
+            "C",
+            "BE",
+            "BE",
+            "BE",
+            "BE",
+            "DF",
+            "DF",
+            "DF",
+            "DF",
+            "BE rotor",
+            "DF rotor",
+            "base",
+        )
         bad = sorted({parts[i] for i in range(len(parts)) if not bool(jnp.isfinite(theta[i]))}, key=parts.index)
         raise ParameterError(
             f"phantom segment(s) {', '.join(bad)} are not physically realizable (a mass, a central "
             "second moment or a rotor inertia is not positive); the physical parametrization "
-            "cannot represent them")
+            "cannot represent them"
+        )
     return theta
 
 

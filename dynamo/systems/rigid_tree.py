@@ -170,7 +170,8 @@ class RigidTree:
         com = h / safe[:, None]
         inertia_c = inertia_o - mass[:, None, None] * (
             jnp.einsum("ki,ki->k", com, com)[:, None, None] * jnp.eye(3, dtype=dtype)
-            - com[:, :, None] * com[:, None, :])
+            - com[:, :, None] * com[:, None, :]
+        )
         return mass, com, inertia_c, gravity
 
     def has_passive(self) -> bool:
@@ -180,8 +181,7 @@ class RigidTree:
 
     def joint_parameters(self, params, dtype):
         """``(armature, damping, friction)``, each ``(n,)``."""
-        return tuple(jnp.stack([jnp.asarray(params[f"{j}/{k}"], dtype) for j in self.joint_names])
-                     for k in JOINT_KEYS)
+        return tuple(jnp.stack([jnp.asarray(params[f"{j}/{k}"], dtype) for j in self.joint_names]) for k in JOINT_KEYS)
 
     def passive_force(self, q: Array, qd: Array, params) -> Array:
         """``−damping q̇ − friction tanh(q̇ / v_f)`` ``(n, *b)`` (elementwise: batch-last too)."""
@@ -197,8 +197,12 @@ class RigidTree:
         (R, x), (Rd, xd) = jax.jvp(self.frames, (q,), (qd,))
         omega = angular_velocities(R, Rd)  # (n, 3) body angular velocities
         Rd_h = jnp.einsum("kij,kj->ki", Rd, h)
-        kinetic = (0.5 * jnp.sum(mass * jnp.sum(xd * xd, axis=1)) + jnp.sum(xd * Rd_h)
-                   + 0.5 * jnp.einsum("ki,kij,kj->", omega, inertia_o, omega) + 0.5 * jnp.sum(armature * qd * qd))
+        kinetic = (
+            0.5 * jnp.sum(mass * jnp.sum(xd * xd, axis=1))
+            + jnp.sum(xd * Rd_h)
+            + 0.5 * jnp.einsum("ki,kij,kj->", omega, inertia_o, omega)
+            + 0.5 * jnp.sum(armature * qd * qd)
+        )
         potential = -jnp.dot(gravity, jnp.sum(mass[:, None] * x, axis=0) + jnp.einsum("kij,kj->i", R, h))
         return kinetic - potential
 
@@ -209,7 +213,8 @@ def _identification(tree: RigidTree) -> IdentificationSpec:
     each body's pseudo-inertia (positive definite: a realizable mass distribution) and the
     logarithms of the joint parameters (positive)."""
     names = tuple(f"{b}/{k}" for b in tree.body_names for k in INERTIAL_KEYS) + tuple(
-        f"{j}/{k}" for j in tree.joint_names for k in JOINT_KEYS)
+        f"{j}/{k}" for j in tree.joint_names for k in JOINT_KEYS
+    )
     nb = len(tree.body_names)
 
     def body_pi(P):
@@ -217,8 +222,8 @@ def _identification(tree: RigidTree) -> IdentificationSpec:
         return jnp.concatenate([jnp.stack([m]), h, jnp.stack([I[r, s] for r, s in TENSOR_INDEX])])
 
     def physical(theta, params):
-        bodies = [body_pi(_inertia.log_cholesky_to_pseudo_inertia(theta[10 * k:10 * k + 10])) for k in range(nb)]
-        return jnp.concatenate(bodies + [jnp.exp(theta[10 * nb:])])
+        bodies = [body_pi(_inertia.log_cholesky_to_pseudo_inertia(theta[10 * k : 10 * k + 10])) for k in range(nb)]
+        return jnp.concatenate(bodies + [jnp.exp(theta[10 * nb :])])
 
     def physical_inverse(params):
         thetas = []
@@ -235,20 +240,33 @@ def _identification(tree: RigidTree) -> IdentificationSpec:
         return jnp.asarray(np.concatenate(thetas + [np.asarray(joints)]))
 
     return IdentificationSpec.from_names(
-        names, physical=physical, physical_inverse=physical_inverse,
+        names,
+        physical=physical,
+        physical_inverse=physical_inverse,
         note="10 standard inertial parameters per body (inertia about the body origin) and armature, damping, "
-             "friction loss per joint; physical: positive definite pseudo-inertias, positive joint terms")
+        "friction loss per joint; physical: positive definite pseudo-inertias, positive joint terms",
+    )
 
 
 def _units(tree: RigidTree) -> Dict[str, str]:
     units = {}
     for b in tree.body_names:
-        units.update({f"{b}/m": "kg", **{f"{b}/m{a}": "kg m" for a in "xyz"},
-                      **{f"{b}/{k}": "kg m^2" for k in INERTIAL_KEYS[4:]}})
+        units.update(
+            {
+                f"{b}/m": "kg",
+                **{f"{b}/m{a}": "kg m" for a in "xyz"},
+                **{f"{b}/{k}": "kg m^2" for k in INERTIAL_KEYS[4:]},
+            }
+        )
     for j, t in zip(tree.joint_names, tree.joint_types):
         rev = t == "revolute"
-        units.update({f"{j}/armature": "kg m^2" if rev else "kg", f"{j}/damping": "N m s/rad" if rev else "N s/m",
-                      f"{j}/friction": "N m" if rev else "N"})
+        units.update(
+            {
+                f"{j}/armature": "kg m^2" if rev else "kg",
+                f"{j}/damping": "N m s/rad" if rev else "N s/m",
+                f"{j}/friction": "N m" if rev else "N",
+            }
+        )
     units.update({f"g{a}": "m/s^2" for a in "xyz"})
     return units
 

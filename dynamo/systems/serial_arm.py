@@ -42,8 +42,17 @@ from dynamo.systems._system import System
 
 Array = jax.Array
 
-__all__ = ["SerialArm", "from_mjcf", "generate", "frames", "joint_transform", "motion_subspaces",
-           "inertial_arrays", "N_MIN", "N_MAX"]
+__all__ = [
+    "SerialArm",
+    "from_mjcf",
+    "generate",
+    "frames",
+    "joint_transform",
+    "motion_subspaces",
+    "inertial_arrays",
+    "N_MIN",
+    "N_MAX",
+]
 
 N_MIN, N_MAX = 2, 12
 _INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")
@@ -51,15 +60,18 @@ _INERTIA_KEYS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
 def _quat_to_mat(q) -> np.ndarray:
     w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # Broadcast algebra on (3, 3, *batch) / (3, *batch) arrays (batch axes TRAILING) lives in
 # dynamo._core.fastdyn: matmul_trailing, matvec_trailing, tail.
+
 
 def _axis_matrices(arm: "SerialArm"):
     """Skew matrices ``K_i`` of the hinge axes and ``K_i²`` (numpy, ``(n, 3, 3)`` each)."""
@@ -276,8 +288,10 @@ def from_mjcf(path_or_xml: str, name: Optional[str] = None) -> SerialArm:
         if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
             raise InputError(f"joint {j} is not a hinge; only revolute serial arms are supported")
     if m.neq or np.any(m.dof_damping) or np.any(m.dof_armature) or np.any(m.dof_frictionloss):
-        raise InputError("the MJCF has equality constraints, damping, armature or friction loss; "
-                         "the serial-arm System models none of them")
+        raise InputError(
+            "the MJCF has equality constraints, damping, armature or friction loss; "
+            "the serial-arm System models none of them"
+        )
     params = {}
     for i in range(1, n + 1):
         Ri = _quat_to_mat(m.body_iquat[i])
@@ -304,8 +318,7 @@ def from_mjcf(path_or_xml: str, name: Optional[str] = None) -> SerialArm:
         jpos=np.array(m.jnt_pos, float),
         params=params,
     )
-    units = {k: ("kg" if k[0] == "m" else "m" if k[0] == "c" else "kg m^2" if k[0] == "I" else "m/s^2")
-             for k in params}
+    units = {k: ("kg" if k[0] == "m" else "m" if k[0] == "c" else "kg m^2" if k[0] == "I" else "m/s^2") for k in params}
     system = System(
         name=name,
         q_names=joint_names,
@@ -344,23 +357,28 @@ def generate(n: int, seed: int = 0) -> SerialArm:
         along = np.array([0.0, 0.0, 1.0]) if kind == "z" else np.array([1.0, 0.0, 0.0])
         com = along * length * rng.uniform(0.3, 0.6) + rng.uniform(-0.01, 0.01, 3)
         dims = np.array([length, 0.05, 0.05]) * rng.uniform(0.6, 1.4, 3)
-        principal = mass / 12.0 * np.array([dims[1] ** 2 + dims[2] ** 2, dims[0] ** 2 + dims[2] ** 2,
-                                            dims[0] ** 2 + dims[1] ** 2])
+        principal = (
+            mass
+            / 12.0
+            * np.array([dims[1] ** 2 + dims[2] ** 2, dims[0] ** 2 + dims[2] ** 2, dims[0] ** 2 + dims[1] ** 2])
+        )
         Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         Ic = Q @ np.diag(principal) @ Q.T
         prev_len = bodies[-1]["_len"] if bodies else 0.1
         prev_along = bodies[-1]["_along"] if bodies else np.array([0.0, 0.0, 1.0])
-        bodies.append({
-            "name": f"l{i + 1}",
-            "parent": None if i == 0 else f"l{i}",
-            "pos": prev_along * prev_len + np.array([0.0, rng.uniform(-0.1, 0.1), 0.0]),
-            "rot": np.eye(3),
-            "joint": {"name": f"j{i + 1}", "type": "hinge", "axis": axes[kind], "range": None},
-            "mass": float(mass),
-            "com": com,
-            "inertia": Ic + mass * (com @ com * np.eye(3) - np.outer(com, com)),  # about the origin
-            "_len": length,
-            "_along": along,
-        })
+        bodies.append(
+            {
+                "name": f"l{i + 1}",
+                "parent": None if i == 0 else f"l{i}",
+                "pos": prev_along * prev_len + np.array([0.0, rng.uniform(-0.1, 0.1), 0.0]),
+                "rot": np.eye(3),
+                "joint": {"name": f"j{i + 1}", "type": "hinge", "axis": axes[kind], "range": None},
+                "mass": float(mass),
+                "com": com,
+                "inertia": Ic + mass * (com @ com * np.eye(3) - np.outer(com, com)),  # about the origin
+                "_len": length,
+                "_along": along,
+            }
+        )
     model = {"name": f"arm{n}", "gravity": np.array([0.0, 0.0, -9.81]), "bodies": bodies}
     return from_mjcf(mjcf_from_model(model), name=f"arm{n}_s{seed}")

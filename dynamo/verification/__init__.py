@@ -129,8 +129,13 @@ def write_report(rows: Sequence[CheckResult], out_dir: str) -> List[str]:
         floor = 1e-18
         for i, r in enumerate(sys_rows):
             e = np.clip(r.errors, floor, None)
-            ax.scatter(np.log10(e), np.full(e.shape, i) + np.random.default_rng(i).uniform(-0.25, 0.25, e.shape),
-                       s=2, alpha=0.3, color="C1" if r.kind == "erratum" else "C0")
+            ax.scatter(
+                np.log10(e),
+                np.full(e.shape, i) + np.random.default_rng(i).uniform(-0.25, 0.25, e.shape),
+                s=2,
+                alpha=0.3,
+                color="C1" if r.kind == "erratum" else "C0",
+            )
             ax.plot([np.log10(r.tolerance)] * 2, [i - 0.4, i + 0.4], color="k", lw=1.5)
         ax.set_yticks(range(len(sys_rows)), [r.check for r in sys_rows], fontsize=7)
         ax.set_xlabel("log10 error per sample (black bar: tolerance; orange: printed form shown wrong)")

@@ -63,8 +63,9 @@ def v6_corrected(q, qd, p):
     """
     C5, S5, C6, S6 = jnp.cos(q[4]), jnp.sin(q[4]), jnp.cos(q[5]), jnp.sin(q[5])
     C66, S66 = jnp.cos(2 * q[5]), jnp.sin(2 * q[5])
-    X35 = (2 * C5 * (p["I6xz"] * C6 - p["I6yz"] * S6)
-           - S5 * (p["I6zz"] + (p["I6yy"] - p["I6xx"]) * C66 - 2 * p["I6xy"] * S66))
+    X35 = 2 * C5 * (p["I6xz"] * C6 - p["I6yz"] * S6) - S5 * (
+        p["I6zz"] + (p["I6yy"] - p["I6xx"]) * C66 - 2 * p["I6xy"] * S66
+    )
     return published.v6_best_reading(q, qd, p, s66_term=None) + 0.5 * X35 * qd[2] * qd[4]
 
 
@@ -95,7 +96,10 @@ def _values(key, n):
         V26 = published.coriolis_vector_eq2_26(q, qd, p)
         G27 = published.gravity_vector_eq2_27(q, p, com_homogeneous=1.0)
         return {
-            "M": M, "C": C, "G": G, "Mdot": Mdot,
+            "M": M,
+            "C": C,
+            "G": G,
+            "Mdot": Mdot,
             "bias": engine.bias(L, q, qd, p),
             "tau": engine.inverse_dynamics(L, q, qd, qdd, p),
             "M_appendix": published.mass_matrix(q, p),
@@ -176,44 +180,89 @@ def dynamics_checks(n_states: int = 1000, seed: int = 0):
     v = {k: np.asarray(x) for k, x in _values(jax.random.PRNGKey(seed), int(n_states)).items()}
     M25 = v["M_eq2_25"]
     rows = [
-        agreement(SYSTEM, "M vs Appendix A.1 (legible: all but M22, M23)",
-                  _matrix_err(v["M"], v["M_appendix"], M25, _LEGIBLE_M), REL,
-                  "M22 (A.2h) and M23 = M32 (A.2g) are illegible (erratum CA-4); per entry / sqrt(Mii Mjj)"),
+        agreement(
+            SYSTEM,
+            "M vs Appendix A.1 (legible: all but M22, M23)",
+            _matrix_err(v["M"], v["M_appendix"], M25, _LEGIBLE_M),
+            REL,
+            "M22 (A.2h) and M23 = M32 (A.2g) are illegible (erratum CA-4); per entry / sqrt(Mii Mjj)",
+        ),
         agreement(SYSTEM, "M vs eq 2.25 (all entries)", _matrix_err(v["M"], M25, M25), REL),
-        agreement(SYSTEM, "C qd vs eq 2.26", _vector_err(np.einsum("bij,bj->bi", v["C"], v["qd"]), v["V_eq2_26"]), REL,
-                  "all of V in Appendix A.2 is illegible (erratum CA-5); eq 2.26 is the printed general form"),
-        agreement(SYSTEM, "G1, G2, G5, G6 vs Appendix A.3",
-                  _vector_err(v["G"], v["G_appendix"], _G_LEGIBLE_AND_RIGHT), REL),
+        agreement(
+            SYSTEM,
+            "C qd vs eq 2.26",
+            _vector_err(np.einsum("bij,bj->bi", v["C"], v["qd"]), v["V_eq2_26"]),
+            REL,
+            "all of V in Appendix A.2 is illegible (erratum CA-5); eq 2.26 is the printed general form",
+        ),
+        agreement(
+            SYSTEM, "G1, G2, G5, G6 vs Appendix A.3", _vector_err(v["G"], v["G_appendix"], _G_LEGIBLE_AND_RIGHT), REL
+        ),
         agreement(SYSTEM, "G vs eq 2.27 (COM as a point, 4th component 1)", _vector_err(v["G"], v["G_eq2_27"]), REL),
-        erratum(SYSTEM, "printed G3, G4 (A.4c, A.4d) vs dynamo G",
-                _vector_err(v["G_appendix"], v["G"], _G_WRONG), 1e-3,
-                "erratum CA-1: the printed G3, G4 drop the L1, L2 terms (MuJoCo and Pinocchio side with dynamo)"),
-        agreement(SYSTEM, "G3, G4 corrected (CA-1: printed + frame-origin terms) vs dynamo G",
-                  _vector_err(v["G_corrected"], v["G"]), REL),
-        agreement(SYSTEM, "printed G3, G4 = eq 2.27 with COM padded by 0 (origin of CA-1)",
-                  _vector_err(v["G_appendix"], v["G_eq2_27_com_padded_0"], _G_WRONG), REL),
-        agreement(SYSTEM, "V6 as read (A.3f) vs C qd, states with qd3*qd5 = 0",
-                  _vector_err(v["V6_read_no35"], v["Cqd_no35"][:, 5]), REL,
-                  "V6 is officially illegible (one term ambiguous, erratum CA-5); informative"),
-        erratum(SYSTEM, "V6 as read (A.3f): qd3*qd5 term vs C qd",
-                _vector_err(v["V6_read"], np.einsum("bij,bj->bi", v["C"], v["qd"])[:, 5]), 1e-3,
-                "erratum CA-2: the printed qd3*qd5 term of V6 has half the weight that eq 2.26 gives"),
-        agreement(SYSTEM, "V6 corrected (CA-2: qd3*qd5 term doubled) vs C qd",
-                  _vector_err(v["V6_corrected"], np.einsum("bij,bj->bi", v["C"], v["qd"])[:, 5]), REL),
-        agreement(SYSTEM, "inverse dynamics vs eq 2.29 with eqs 2.25-2.27", _vector_err(v["tau"], v["tau_eq2_29"]), REL),
-        agreement(SYSTEM, "bias = C qd + G",
-                  _vector_err(v["bias"], np.einsum("bij,bj->bi", v["C"], v["qd"]) + v["G"]), 1e-12),
+        erratum(
+            SYSTEM,
+            "printed G3, G4 (A.4c, A.4d) vs dynamo G",
+            _vector_err(v["G_appendix"], v["G"], _G_WRONG),
+            1e-3,
+            "erratum CA-1: the printed G3, G4 drop the L1, L2 terms (MuJoCo and Pinocchio side with dynamo)",
+        ),
+        agreement(
+            SYSTEM,
+            "G3, G4 corrected (CA-1: printed + frame-origin terms) vs dynamo G",
+            _vector_err(v["G_corrected"], v["G"]),
+            REL,
+        ),
+        agreement(
+            SYSTEM,
+            "printed G3, G4 = eq 2.27 with COM padded by 0 (origin of CA-1)",
+            _vector_err(v["G_appendix"], v["G_eq2_27_com_padded_0"], _G_WRONG),
+            REL,
+        ),
+        agreement(
+            SYSTEM,
+            "V6 as read (A.3f) vs C qd, states with qd3*qd5 = 0",
+            _vector_err(v["V6_read_no35"], v["Cqd_no35"][:, 5]),
+            REL,
+            "V6 is officially illegible (one term ambiguous, erratum CA-5); informative",
+        ),
+        erratum(
+            SYSTEM,
+            "V6 as read (A.3f): qd3*qd5 term vs C qd",
+            _vector_err(v["V6_read"], np.einsum("bij,bj->bi", v["C"], v["qd"])[:, 5]),
+            1e-3,
+            "erratum CA-2: the printed qd3*qd5 term of V6 has half the weight that eq 2.26 gives",
+        ),
+        agreement(
+            SYSTEM,
+            "V6 corrected (CA-2: qd3*qd5 term doubled) vs C qd",
+            _vector_err(v["V6_corrected"], np.einsum("bij,bj->bi", v["C"], v["qd"])[:, 5]),
+            REL,
+        ),
+        agreement(
+            SYSTEM, "inverse dynamics vs eq 2.29 with eqs 2.25-2.27", _vector_err(v["tau"], v["tau_eq2_29"]), REL
+        ),
+        agreement(
+            SYSTEM, "bias = C qd + G", _vector_err(v["bias"], np.einsum("bij,bj->bi", v["C"], v["qd"]) + v["G"]), 1e-12
+        ),
         agreement(SYSTEM, "Mdot - 2C skew-symmetric", _skew_residual(v["Mdot"], v["C"]), 1e-12),
-        agreement(SYSTEM, "M symmetric positive definite: min eigenvalue > 0 (kg, kg m^2)",
-                  [0.0 if np.linalg.eigvalsh(M25).min() > 0 and np.linalg.eigvalsh(v["M"]).min() > 0 else 1.0],
-                  0.0),
+        agreement(
+            SYSTEM,
+            "M symmetric positive definite: min eigenvalue > 0 (kg, kg m^2)",
+            [0.0 if np.linalg.eigvalsh(M25).min() > 0 and np.linalg.eigvalsh(v["M"]).min() > 0 else 1.0],
+            0.0,
+        ),
     ]
     Mm, bias_m, grav_m = mujoco_values(v["q"], v["qd"])
     rows += [
         agreement(SYSTEM, "M vs MuJoCo mj_fullM (exported MJCF)", _matrix_err(v["M"], Mm, M25), REL),
         agreement(SYSTEM, "bias vs MuJoCo qfrc_bias", _vector_err(v["bias"], bias_m), REL),
         agreement(SYSTEM, "G vs MuJoCo qfrc_bias at qd = 0", _vector_err(v["G"], grav_m), REL),
-        erratum(SYSTEM, "printed G3, G4 vs MuJoCo gravity", _vector_err(v["G_appendix"], grav_m, _G_WRONG), 1e-3,
-                "erratum CA-1, independent engine"),
+        erratum(
+            SYSTEM,
+            "printed G3, G4 vs MuJoCo gravity",
+            _vector_err(v["G_appendix"], grav_m, _G_WRONG),
+            1e-3,
+            "erratum CA-1, independent engine",
+        ),
     ]
     return rows

@@ -28,8 +28,9 @@ SYSTEM = "carm"
 def _errors(key, n):
     P = {k: jnp.asarray(v) for k, v in PUBLISHED_PARAMS.items()}
     T0 = ck.link_transforms(jnp.zeros(6), P)
-    twists = jnp.stack([prismatic_twist(T0[0, :3, 2])]
-                       + [revolute_twist(T0[i, :3, 2], T0[i, :3, 3]) for i in range(1, 6)])
+    twists = jnp.stack(
+        [prismatic_twist(T0[0, :3, 2])] + [revolute_twist(T0[i, :3, 2], T0[i, :3, 3]) for i in range(1, 6)]
+    )
     q = ck.sample_q(key, (n,))
     scale_det = P["L1"] * (P["L1"] + P["L2"])
 
@@ -63,29 +64,46 @@ def checks(n_states: int = 1000, seed: int = 0):
         agreement(SYSTEM, "Jacobian: autodiff vs printed eq 2.19 (abs)", e["jacobian_vs_eq2.19"], 1e-13),
         agreement(SYSTEM, "det J vs printed eq 2.21 (rel. to L1(L1+L2))", e["det_vs_eq2.21"], 1e-13),
         agreement(SYSTEM, "eq 3.16b corrected: (L1-S4L2)S3+(C4L2)C3 (m)", e["eq3.16b_corrected"], 1e-13),
-        erratum(SYSTEM, "eq 3.16b as printed: (L1-S4L2)C3+(C4L2)S3 (m)", e["eq3.16b_printed"], 1e-6,
-                "printed eq 3.16b swaps S3 and C3; eq 3.17 follows the corrected form"),
+        erratum(
+            SYSTEM,
+            "eq 3.16b as printed: (L1-S4L2)C3+(C4L2)S3 (m)",
+            e["eq3.16b_printed"],
+            1e-6,
+            "printed eq 3.16b swaps S3 and C3; eq 3.17 follows the corrected form",
+        ),
     ]
     # Singular poses of Section 2.2.5: margin vanishes on one example per listed row.
     L1, L2 = PUBLISHED_PARAMS["L1"], PUBLISHED_PARAMS["L2"]
     a4 = float(np.arcsin(L1 / L2))
     t3p, t3m = float(np.arctan2(L2, -L1)), float(np.arctan2(-L2, -L1))
-    examples = np.array([
-        [1, np.pi / 2, 0, .3, .4, .5], [1, 0, .2, np.pi / 2, .4, .5], [1, 0, .2, np.pi / 2 - .2, .4, .5],
-        [1, 0, .2, .3, np.pi / 2, .5], [1, np.pi / 2, .2, .3, 0, .5], [1, .1, 0, np.pi / 2, .4, .5],
-        [1, .1, 0, .3, np.pi / 2, .5], [1, .1, .2, np.pi / 2, 0, .5], [1, .1, .2, np.pi / 2 - .2, 0, .5],
-        [1, np.pi / 2, np.pi / 2, a4, .4, .5], [1, .1, np.pi / 2, a4, np.pi / 2, .5],
-        [1, 0, np.pi / 2, 0, .4, .5], [1, .1, np.pi / 2, 0, 0, .5],
-        [1, np.pi / 2, t3p, 0, .4, .5], [1, .1, t3p, 0, np.pi / 2, .5],
-        [1, np.pi / 2, t3m, np.pi, .4, .5], [1, .1, t3m, np.pi, np.pi / 2, .5],
-    ])
-    margin = np.asarray(jax.jit(jax.vmap(lambda q: ck.singularity_margin(q, PUBLISHED_PARAMS)))(
-        jnp.asarray(examples)))
+    examples = np.array(
+        [
+            [1, np.pi / 2, 0, 0.3, 0.4, 0.5],
+            [1, 0, 0.2, np.pi / 2, 0.4, 0.5],
+            [1, 0, 0.2, np.pi / 2 - 0.2, 0.4, 0.5],
+            [1, 0, 0.2, 0.3, np.pi / 2, 0.5],
+            [1, np.pi / 2, 0.2, 0.3, 0, 0.5],
+            [1, 0.1, 0, np.pi / 2, 0.4, 0.5],
+            [1, 0.1, 0, 0.3, np.pi / 2, 0.5],
+            [1, 0.1, 0.2, np.pi / 2, 0, 0.5],
+            [1, 0.1, 0.2, np.pi / 2 - 0.2, 0, 0.5],
+            [1, np.pi / 2, np.pi / 2, a4, 0.4, 0.5],
+            [1, 0.1, np.pi / 2, a4, np.pi / 2, 0.5],
+            [1, 0, np.pi / 2, 0, 0.4, 0.5],
+            [1, 0.1, np.pi / 2, 0, 0, 0.5],
+            [1, np.pi / 2, t3p, 0, 0.4, 0.5],
+            [1, 0.1, t3p, 0, np.pi / 2, 0.5],
+            [1, np.pi / 2, t3m, np.pi, 0.4, 0.5],
+            [1, 0.1, t3m, np.pi, np.pi / 2, 0.5],
+        ]
+    )
+    margin = np.asarray(jax.jit(jax.vmap(lambda q: ck.singularity_margin(q, PUBLISHED_PARAMS)))(jnp.asarray(examples)))
     rows.append(agreement(SYSTEM, "det J = 0 on the 17 singular poses of Sec 2.2.5 (rel.)", margin, 1e-14))
     # Thesis IK on a few validation points (Table 3.3): FK(IK(x)) = x.
     qv = carm_ik.validation_joint_points()[:: max(1, 15900 // 32)][:32]
     Tv = jax.vmap(lambda q: ck.forward_kinematics(q, PUBLISHED_PARAMS))(jnp.asarray(qv))
     res = carm_ik.solve_batch(Tv, PUBLISHED_PARAMS, batch_size=32, chunk=32)
-    rows.append(agreement(SYSTEM, "thesis IK on 32 validation points: J (eq 3.25)",
-                          np.asarray(res.best_J), carm_ik.J_THRESHOLD))
+    rows.append(
+        agreement(SYSTEM, "thesis IK on 32 validation points: J (eq 3.25)", np.asarray(res.best_J), carm_ik.J_THRESHOLD)
+    )
     return rows

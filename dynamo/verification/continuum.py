@@ -96,9 +96,8 @@ def _states(key, n):
 def _errors(key, n):
     """Per-state errors of both models, evaluated ``CHUNK`` states per call (NumPy dicts)."""
     states = [np.asarray(x) for x in _states(key, n)]
-    parts = [_chunk_errors(*(x[i:i + CHUNK] for x in states)) for i in range(0, n, CHUNK)]
-    return tuple({k: np.concatenate([np.asarray(part[j][k]) for part in parts]) for k in parts[0][j]}
-                 for j in range(2))
+    parts = [_chunk_errors(*(x[i : i + CHUNK] for x in states)) for i in range(0, n, CHUNK)]
+    return tuple({k: np.concatenate([np.asarray(part[j][k]) for part in parts]) for k in parts[0][j]} for j in range(2))
 
 
 @jax.jit
@@ -173,9 +172,15 @@ def checks(n_states: int = 1000, seed: int = 0):
     note_range = "states: d_i in [0.1, 0.4] m, |kappa_i| in [1, 10] 1/m (min |kappa_i| d_i >= 0.1)"
     rows = [agreement(SYSTEM, name, errs[name], tol, note_range) for name, tol in TOLERANCES.items()]
     # V ≠ C, yet V qd = C qd: in every state max|V − C| is a visible fraction of max|C|.
-    rows.append(agreement(SYSTEM, "V differs from C (max|C| / max|V - C| per state)",
-                          1.0 / errs["V - C differs from 0 (max|V - C| / max|C|)"], 1e3,
-                          "V is not the Christoffel C (S5); V - C is skew and annihilates qd"))
+    rows.append(
+        agreement(
+            SYSTEM,
+            "V differs from C (max|C| / max|V - C| per state)",
+            1.0 / errs["V - C differs from 0 (max|V - C| / max|C|)"],
+            1e3,
+            "V is not the Christoffel C (S5); V - C is skew and annihilates qd",
+        )
+    )
     note_cc = "states: the system sampler, d_i in [0.1, 0.4] m, kappa_i in [-10, 10] 1/m"
     rows += [agreement(SYSTEM_CC, name, errs_cc[name], tol, note_cc) for name, tol in TOLERANCES_CC.items()]
     return rows

@@ -76,25 +76,27 @@ def _errors(key, n):
             "tree M (links) vs eqs 5.108-5.116": _rel(M[:5, :5], published.mass_matrix(th, p)),
             "tree M (rotors) vs eqs 5.45-5.47": _rel(M[5:, 5:], rotor_block),
             "tree M link-rotor block = 0 (assumption 2)": jnp.max(jnp.abs(M[:5, 5:])) / jnp.max(jnp.abs(M)),
-            "dU/dq vs eqs 5.65-5.72 (rows except 5.68)":
-                _rel(jnp.concatenate([dV[keep], dV[5:]]), jnp.concatenate([printed_dV[keep], printed_dV[5:]])),
+            "dU/dq vs eqs 5.65-5.72 (rows except 5.68)": _rel(
+                jnp.concatenate([dV[keep], dV[5:]]), jnp.concatenate([printed_dV[keep], printed_dV[5:]])
+            ),
             "planar hot-path L = rigid-body L": jnp.abs(model.lagrangian_planar(q, qd, p) - model.lagrangian(q, qd, p))
-                / jnp.abs(engine.energy(L, q, qd, p)),
+            / jnp.abs(engine.energy(L, q, qd, p)),
             "planar hot-path bias = rigid-body bias": _rel(engine.bias(model.lagrangian_planar, q0, qd, p), bias0),
             # energy balance dE/dt = q̇·Q (no input): the correct equations satisfy it,
             # the printed ones (variant thesis) miss it by q̇ᵀ(Ṁq̇ − ΔG) (FP-1, FP-2)
             "energy balance dE/dt = qd.Q_passive (correct model)": _power_residual(model.SYSTEM, q, qd, p),
             "FP-1/2 energy balance of the printed equations": _power_residual(model.SYSTEM_THESIS, q, qd, p),
-            "printed Q (eqs 5.117-5.121, rows 1,2,3,5) = -dK/dtheta + dU/dtheta":
-                _rel(printed_Q[keep], (-dK0 + dV0)[keep]),
-            "FP-1 printed Q vs true bias - springs (links)":
-                _rel(printed_Q[keep], bias0[keep]),
-            "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff":
-                jnp.abs(printed_dV[3] - dV[3]) / jnp.max(jnp.abs(dV[:5])),
-            "dissipation forces vs eqs 5.78-5.85": _rel(-model.passive_force(q, qd, p),
-                                                         published.dissipation_forces(thd, qd[5:], p)),
-            "constraints vs eqs 5.86-5.87, m": jnp.max(jnp.abs(model.constraints(th + 0.1 * thd, p)
-                                                         - published.constraints(th + 0.1 * thd, p))),
+            "printed Q (eqs 5.117-5.121, rows 1,2,3,5) = -dK/dtheta + dU/dtheta": _rel(
+                printed_Q[keep], (-dK0 + dV0)[keep]
+            ),
+            "FP-1 printed Q vs true bias - springs (links)": _rel(printed_Q[keep], bias0[keep]),
+            "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff": jnp.abs(printed_dV[3] - dV[3]) / jnp.max(jnp.abs(dV[:5])),
+            "dissipation forces vs eqs 5.78-5.85": _rel(
+                -model.passive_force(q, qd, p), published.dissipation_forces(thd, qd[5:], p)
+            ),
+            "constraints vs eqs 5.86-5.87, m": jnp.max(
+                jnp.abs(model.constraints(th + 0.1 * thd, p) - published.constraints(th + 0.1 * thd, p))
+            ),
             "constraint Jacobian vs eqs 5.92-5.101": _rel(A, published.constraint_jacobian(th, p)),
             "task coordinates vs eqs 5.142-5.144": _rel(x, published.task_coordinates(th, p)),
             "task Jacobian vs eq 5.150": _rel(G, published.task_jacobian(th, p)),
@@ -103,10 +105,11 @@ def _errors(key, n):
             "FK(theta_a) = theta (loop closure), rad": jnp.max(jnp.abs(model.forward_kinematics(th[:3], p) - th)),
             "det B^u vs eq 5.152": jnp.abs(model.det_bu(th, p) - published.det_bu(th, p)) / (p["L4"] * p["L5"]),
             "det Gamma vs eq 5.156": jnp.abs(model.det_gamma(th, p) - published.det_gamma(th, p))
-                / (p["L1"] * p["L2"] * p["L3"] * p["L4"]),
-            "det Gamma = det B^u det J (eqs 3.8, 4.1, 4.3)":
-                jnp.abs(model.det_gamma(th, p) - model.det_bu(th, p) * jnp.linalg.det(J))
-                / (p["L1"] * p["L2"] * p["L3"] * p["L4"]),
+            / (p["L1"] * p["L2"] * p["L3"] * p["L4"]),
+            "det Gamma = det B^u det J (eqs 3.8, 4.1, 4.3)": jnp.abs(
+                model.det_gamma(th, p) - model.det_bu(th, p) * jnp.linalg.det(J)
+            )
+            / (p["L1"] * p["L2"] * p["L3"] * p["L4"]),
         }
 
     return jax.vmap(per_state)(q, qd)
@@ -121,17 +124,37 @@ def _initial_rows():
     T_pub, phi_pub = np.array(published.INITIAL_TORQUES), np.array(published.INITIAL_PHI_RAD)
     rows = [
         # printed to 0.01 deg, 0.1 mm, 0.1 mrad: half a unit of the last digit
-        agreement(SYSTEM, "initial passive angles vs eqs 5.160-5.161, deg",
-                  np.abs(np.asarray(theta[3:]) / published.DEG - np.array(published.INITIAL_PASSIVE_DEG)), 0.005),
-        agreement(SYSTEM, "initial task pose vs eqs 5.162-5.164",
-                  np.abs(np.asarray(x) - np.array(published.INITIAL_TASK)), 5e-5),
-        agreement(SYSTEM, "initial torques, variant thesis vs eqs 5.169-5.171, N m",
-                  np.abs(np.asarray(T_thesis) - T_pub), 0.005),
-        agreement(SYSTEM, "initial phi, variant thesis vs eqs 5.172-5.174, rad",
-                  np.abs(np.asarray(phi_thesis) - phi_pub), 5e-5),
-        erratum(SYSTEM, "FP-2 initial torques, correct model vs eqs 5.169-5.171, N m",
-                np.abs(np.asarray(T_true) - T_pub), 1.0,
-                "the printed T0 need the copied theta2 gravity terms of eq 5.68 (FP-2)"),
+        agreement(
+            SYSTEM,
+            "initial passive angles vs eqs 5.160-5.161, deg",
+            np.abs(np.asarray(theta[3:]) / published.DEG - np.array(published.INITIAL_PASSIVE_DEG)),
+            0.005,
+        ),
+        agreement(
+            SYSTEM,
+            "initial task pose vs eqs 5.162-5.164",
+            np.abs(np.asarray(x) - np.array(published.INITIAL_TASK)),
+            5e-5,
+        ),
+        agreement(
+            SYSTEM,
+            "initial torques, variant thesis vs eqs 5.169-5.171, N m",
+            np.abs(np.asarray(T_thesis) - T_pub),
+            0.005,
+        ),
+        agreement(
+            SYSTEM,
+            "initial phi, variant thesis vs eqs 5.172-5.174, rad",
+            np.abs(np.asarray(phi_thesis) - phi_pub),
+            5e-5,
+        ),
+        erratum(
+            SYSTEM,
+            "FP-2 initial torques, correct model vs eqs 5.169-5.171, N m",
+            np.abs(np.asarray(T_true) - T_pub),
+            1.0,
+            "the printed T0 need the copied theta2 gravity terms of eq 5.68 (FP-2)",
+        ),
     ]
     poles_err = []
     for integral, printed in ((False, published.ITAE_POLES_4), (True, published.ITAE_POLES_5)):
@@ -171,15 +194,33 @@ def checks(n_states: int = 1000, seed: int = 0):
         ("det Gamma = det B^u det J (eqs 3.8, 4.1, 4.3)", 1e-10),
     ]:
         rows.append(agreement(SYSTEM, name, errs[name], tol))
-    rows.append(erratum(SYSTEM, "FP-1 printed Q vs true bias - springs (links)",
-                        errs["FP-1 printed Q vs true bias - springs (links)"], 1e-3,
-                        "FP-1: eqs 5.117-5.121 lack the Mdot qd part of d/dt dK/dqd"))
-    rows.append(erratum(SYSTEM, "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff",
-                        errs["FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff"], 1e-3,
-                        "FP-2: eq 5.68 repeats the theta2 gravity terms of eq 5.66"))
-    rows.append(erratum(SYSTEM, "FP-1/2 energy balance of the printed equations",
-                        errs["FP-1/2 energy balance of the printed equations"], 1e-3,
-                        "FP-1/2: with eqs 5.117-5.121 dE/dt - qd.Q = qd.(Mdot qd) - qd4 dG4 != 0"))
+    rows.append(
+        erratum(
+            SYSTEM,
+            "FP-1 printed Q vs true bias - springs (links)",
+            errs["FP-1 printed Q vs true bias - springs (links)"],
+            1e-3,
+            "FP-1: eqs 5.117-5.121 lack the Mdot qd part of d/dt dK/dqd",
+        )
+    )
+    rows.append(
+        erratum(
+            SYSTEM,
+            "FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff",
+            errs["FP-2 printed dU/dtheta4 (eq 5.68) vs autodiff"],
+            1e-3,
+            "FP-2: eq 5.68 repeats the theta2 gravity terms of eq 5.66",
+        )
+    )
+    rows.append(
+        erratum(
+            SYSTEM,
+            "FP-1/2 energy balance of the printed equations",
+            errs["FP-1/2 energy balance of the printed equations"],
+            1e-3,
+            "FP-1/2: with eqs 5.117-5.121 dE/dt - qd.Q = qd.(Mdot qd) - qd4 dG4 != 0",
+        )
+    )
     rows.extend(_initial_rows())
     params_equal = max(abs(model.PARAMS[k] - v) / abs(v) for k, v in published.PAPER_PARAMS.items())
     rows.append(agreement(SYSTEM, "system params = Tables 5.2-5.4", [params_equal], 0.0))

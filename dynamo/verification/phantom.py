@@ -81,11 +81,11 @@ def _errors(key, n):
             # Christoffel symbols of the n³ tensor ∂M/∂q — a different code path)
             "Mdot - 2C skew-symmetric (printed C, PH-1)": _skew_residual(Mdot - 2 * C_pub, scale),
             "C = Christoffel symbols of dM/dq": _rel(C, _christoffel(L, q, qd, p)),
-            "inverse dynamics vs printed M qdd + C qd + N (PH-1)":
-                _rel(engine.inverse_dynamics(L, q, qd, qdd, p),
-                     published.mass_matrix(q, p) @ qdd + C_pub @ qd + published.gravity_vector(q, p)),
-            "printed C32 (eq 92): Mdot - 2C skew residual":
-                _skew_residual(Mdot - 2 * C_printed, scale),
+            "inverse dynamics vs printed M qdd + C qd + N (PH-1)": _rel(
+                engine.inverse_dynamics(L, q, qd, qdd, p),
+                published.mass_matrix(q, p) @ qdd + C_pub @ qd + published.gravity_vector(q, p),
+            ),
+            "printed C32 (eq 92): Mdot - 2C skew residual": _skew_residual(Mdot - 2 * C_printed, scale),
             "FK vs eq 10": jnp.max(jnp.abs(g - published.forward_kinematics(q, p))),
             "IK vs eqs 11-20": jnp.max(jnp.abs(q_ik - published.inverse_kinematics(p_tip, p))),
             "FK(IK(p)) = p, m": jnp.max(jnp.abs(fk(q_ik)[:3, 3] - p_tip)),
@@ -148,7 +148,9 @@ def checks(n_states: int = 1000, seed: int = 0):
             "erratum PH-1 in docs/errata.md: the printed sign of C32 breaks skew-symmetry",
         )
     )
-    params_equal = max(abs(model.PARAMS[k] - published.PAPER_PARAMS[k]) / abs(published.PAPER_PARAMS[k])
-                       for k in published.PAPER_PARAMS)
+    params_equal = max(
+        abs(model.PARAMS[k] - published.PAPER_PARAMS[k]) / abs(published.PAPER_PARAMS[k])
+        for k in published.PAPER_PARAMS
+    )
     rows.append(agreement(SYSTEM, "system params = printed values (eqs 29-75)", [params_equal], 0.0))
     return rows
