@@ -109,7 +109,10 @@ def test_pyproject_extras():
     assert extras["mujoco"] == {"mujoco"} and extras["mjx"] == {"mujoco", "mujoco-mjx"}
     assert extras["plot"] == {"matplotlib"} and extras["progress"] == {"tqdm"}
     assert extras["bench"] == {"mujoco", "mujoco-mjx", "pin", "matplotlib"}
-    optional = set().union(*(v for k, v in extras.items() if k not in ("test", "all")))
+    assert extras["closed-form"] == {"sympy"}
+    # every feature's extra is in "all"; "docs" builds the site and "test" runs the suite
+    optional = set().union(*(v for k, v in extras.items() if k not in ("test", "all", "docs")))
+    assert extras["docs"] <= extras["test"]  # the suite builds the site
     assert extras["all"] == optional
     assert optional <= extras["test"]  # `pip install -e ".[test]"` still installs everything the tests use
     assert project["optional-dependencies"]["mujoco"] == ["mujoco==4.0.*"]
