@@ -40,6 +40,8 @@ Array = jax.Array
 
 __all__ = [
     "true_pi",
+    "CoefficientMap",
+    "coefficient_map",
     "regressor",
     "torque_offset",
     "stacked_regressor",
@@ -123,7 +125,16 @@ def coefficient_map(system: System, items) -> CoefficientMap:
     differences are taken about π there, with steps sized so that each column is resolved
     to rounding; about π = 0 a parametrization such as a first moment over a mass would
     divide by zero). Checked at a random π: an InputError where the coefficients are not
-    affine in π."""
+    affine in π.
+
+    Args:
+      system: a System with an identification spec whose trigonometric plan applies.
+      items: every parameter as sorted ``(name, value)`` pairs (``param_items(params)``),
+        concrete.
+
+    Returns:
+      :class:`CoefficientMap` (cached per system, parameters and float width).
+    """
     return _coefficient_map(system, items, np.float64 if jax.config.jax_enable_x64 else np.float32)
 
 

@@ -8,8 +8,10 @@ written back as URDF with identified parameters: :func:`write_urdf`.
 
 from dynamo._identify import (  # noqa: F401
     BaseParameters,
+    CoefficientMap,
     LeastSquaresResult,
     base_parameters,
+    coefficient_map,
     equations,
     fourier_trajectory,
     least_squares,
