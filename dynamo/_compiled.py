@@ -31,7 +31,7 @@ import numpy as np
 
 from dynamo._core import engine
 from dynamo._core.validation import is_concrete, is_concrete_tree, user_stacklevel
-from dynamo._forms import Engine, Form, FormData, chain_of, elementwise_forces, resolve, system_of
+from dynamo._forms import Engine, Form, FormData, Trigonometric, chain_of, elementwise_forces, resolve, system_of
 from dynamo.errors import InputError
 
 Array = jax.Array
@@ -315,8 +315,10 @@ def _program(model_ref, form: Form, quantity: str, layout: str):
         if quantity == "inverse_dynamics":
             return lambda q, qd, qdd: form.inverse_dynamics(model, data, q, qd, qdd), True
         if quantity == "coriolis_matrix":
-            if chain_of(model) is not None and form.gives_mass_matrix and not isinstance(form, Engine):
-                # a rigid tree: the Christoffel C from the form's M (no derivative of L)
+            natural = isinstance(form, Trigonometric) or chain_of(model) is not None
+            if natural and form.gives_mass_matrix and not isinstance(form, Engine):
+                # L = ½ q̇ᵀMq̇ − V (a rigid tree, or checked by the trigonometric plan): the
+                # Christoffel C from the form's M, no derivative of L
                 return lambda q, qd: christoffel_from_mass_matrix(
                     lambda q_: form.mass_matrix_and_bias(model, data, q_, jnp.zeros_like(q_))[0], q, qd
                 ), None

@@ -160,7 +160,7 @@ def invariants(system, q, qd, qdd, u):
     dM = jax.jacfwd(lambda a: system.mass_matrix(a))(q)  # dM[i, j, k] = ∂M_ij/∂q_k
     Mdot = jnp.einsum("ijk,k->ij", dM, qd)
     C_chr = 0.5 * (Mdot + jnp.einsum("ikj,k->ij", dM, qd) - jnp.einsum("jki,k->ij", dM, qd))
-    C = system.coriolis_matrix(q, qd)
+    C = system.coriolis_matrix(q, qd, form="engine")  # third derivatives of L: independent of M's form
     S = Mdot - 2.0 * C
     G, b, F = system.gravity(q), system.bias(q, qd), system.passive_force(q, qd)
     tau = system.inverse_dynamics(q, qd, qdd)

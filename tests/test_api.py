@@ -150,7 +150,7 @@ def test_system_methods_equal_the_eager_engine_and_take_any_batch(cart):
         }
         for name, ref in eager.items():
             ref = np.asarray(ref).reshape(shape + ref.shape[1:])
-            kw = {} if name in ("coriolis_matrix", "energy") else {"form": "engine"}
+            kw = {} if name == "energy" else {"form": "engine"}
             got = np.asarray(getattr(cart, name)(*args[name], **kw))
             assert got.shape == ref.shape, (name, shape)
             np.testing.assert_allclose(got, ref, rtol=1e-15, atol=1e-15, err_msg=f"{name} {shape}")

@@ -352,7 +352,7 @@ def test_coriolis_from_the_tree_mass_matrix(tree):
     Ṁ − 2C is skew."""
     _, s = tree
     q, qd, _ = _states(s, 6)
-    C_engine = np.asarray(s.coriolis_matrix(q, qd))
+    C_engine = np.asarray(s.coriolis_matrix(q, qd, form="engine"))
     C_tree = np.asarray(s.coriolis_matrix(q, qd, form="aba"))
     assert _rel(C_tree, C_engine) <= 1e-12
     M_dot = np.asarray(jax.vmap(lambda a, b: jax.jvp(lambda x: s.mass_matrix(x, form="aba"), (a,), (b,))[1])(q, qd))

@@ -374,11 +374,13 @@ class System:
         """G(q) ``(..., n)``."""
         return self._evaluate("gravity", params, form, (("q", q),))
 
-    def coriolis_matrix(self, q, qd, params=None, *, form="engine") -> Array:
-        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric), by the engine (third
-        derivatives of L). For a rigid tree (``chain`` set) ``form="aba"`` or ``"jacobian"``
-        gives C from that form's M instead, ``½ (Ṁ + ∂(M q̇)/∂q − ∂(M q̇)/∂qᵀ)``, by forward
-        JVPs of M (the same C to ~1e-13; tests/test_loaders.py)."""
+    def coriolis_matrix(self, q, qd, params=None, *, form="auto") -> Array:
+        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric). Where the form gives M
+        of a natural Lagrangian (``"auto"`` picks it: the trigonometric form, or a rigid
+        tree's ``"aba"`` / ``"jacobian"``), C comes from that M,
+        ``½ (Ṁ + ∂(M q̇)/∂q − ∂(M q̇)/∂qᵀ)``, by forward JVPs of M; otherwise (``"engine"``,
+        ``"linearized"``, and ``"auto"`` where neither applies) from the engine's third
+        derivatives of L. The two agree to ~1e-13 (tests/test_api.py, tests/test_loaders.py)."""
         return self._evaluate("coriolis_matrix", params, form, (("q", q), ("qd", qd)))
 
     def passive_force(self, q, qd, params=None) -> Array:
