@@ -4,7 +4,7 @@ Lagrangian (public as ``dynamo.mass_matrix``, ``dynamo.bias``, …).
 :mod:`dynamo._core.engine` differentiates ``L`` op by op when called eagerly; these
 wrappers run the same functions as a ``jax.jit`` program kept per Lagrangian (and passive
 force and input map), keyed by the arguments' shapes and dtypes, so a repeat call compiles
-nothing. The programs live in a ``WeakKeyDictionary`` keyed by ``L`` and refer to it
+nothing. The programs live in a per-L memo (:mod:`dynamo._core.memo`) and refer to it
 weakly: a user's closure is let go when the user drops it (a bound method, which cannot be
 referred to weakly, goes into a small bounded cache instead).
 
@@ -18,17 +18,14 @@ skipped and the program is inlined.
 
 from __future__ import annotations
 
-import collections
-import inspect
-import threading
 import warnings
-import weakref
 from typing import Any, Callable, Optional
 
 import jax
 import numpy as np
 
 from dynamo._core import engine
+from dynamo._core.memo import per_model, weak
 from dynamo._core.validation import user_stacklevel
 from dynamo.errors import InputError
 
@@ -44,11 +41,6 @@ __all__ = [
     "energy",
 ]
 
-_WEAK: "weakref.WeakKeyDictionary[Callable, dict]" = weakref.WeakKeyDictionary()
-_STRONG: "collections.OrderedDict" = collections.OrderedDict()  # bound methods and other non-weakrefables
-_STRONG_MAX = 32
-_LOCK = threading.Lock()
-
 
 def _forces(name: str, force, input_map) -> dict:
     """The passive-force and input-map keywords the engine function ``name`` takes."""
@@ -60,56 +52,17 @@ def _forces(name: str, force, input_map) -> dict:
     return out
 
 
-def _program(name: str, L: Callable, force, input_map):
+@per_model(64)
+def _program(L: Callable, name: str, force, input_map):
+    """The jitted engine function ``name`` of ``L`` (kept per L, referring to it weakly)."""
     fn = getattr(engine, name)
     extra = _forces(name, force, input_map)
-    try:
-        if inspect.ismethod(L):
-            raise TypeError
-        ref = weakref.ref(L)
-    except TypeError:
-        ref = None
+    lagrangian = weak(L)
 
-    if ref is None:
+    def run(*args):
+        return fn(lagrangian(), *args, **extra)
 
-        def run(*args):
-            return fn(L, *args, **extra)
-    else:
-
-        def run(*args):
-            target = ref()
-            if target is None:
-                raise RuntimeError("the Lagrangian of this program was garbage-collected")
-            return fn(target, *args, **extra)
-
-    return jax.jit(run), ref is not None
-
-
-def _get(name: str, L: Callable, force, input_map):
-    key = (name, force, input_map)
-    with _LOCK:
-        weak_ok = not inspect.ismethod(L)
-        if weak_ok:
-            try:
-                table = _WEAK.get(L)
-                if table is None:
-                    table = _WEAK[L] = {}
-            except TypeError:
-                weak_ok = False
-        if weak_ok:
-            prog = table.get(key)
-            if prog is None:
-                prog = table[key] = _program(name, L, force, input_map)[0]
-            return prog
-        skey = (L,) + key
-        prog = _STRONG.get(skey)
-        if prog is None:
-            prog = _STRONG[skey] = _program(name, L, force, input_map)[0]
-            while len(_STRONG) > _STRONG_MAX:
-                _STRONG.popitem(last=False)
-        else:
-            _STRONG.move_to_end(skey)
-        return prog
+    return jax.jit(run)
 
 
 def _is_traced(x) -> bool:
@@ -167,7 +120,7 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
                 f"forward_dynamics: u (the generalized force, no input map given) must have shape "
                 f"{q_shape} like q, got {u_shape}"
             )
-    prog = _get(name, L, force, input_map)
+    prog = _program(L, name, force, input_map)
     concrete = not any(_is_traced(x) for x in jax.tree_util.tree_leaves((checked, params)))
     try:
         out = prog(*checked, params)
