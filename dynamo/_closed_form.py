@@ -59,7 +59,7 @@ SYMBOLIC_MODES = (False, True, "params", "base")
 
 _DROP = 1e-13  # relative to the column's largest coefficient of M (of V)
 
-# Per-angle basis of the plan (1, cos q, sin q, cos 2q, sin 2q) as e^{ikq} weights.
+# Per-angle basis of the plan (1, cos q, sin q, cos 2q, sin 2q: trigpoly._basis_matrix's order) as e^{ikq} weights.
 _EXP = {0: {0: 1.0}, 1: {1: 0.5, -1: 0.5}, 2: {1: -0.5j, -1: 0.5j}, 3: {2: 0.5, -2: 0.5}, 4: {2: -0.5j, -2: 0.5j}}
 
 # A term: (kind "c" | "s", frequencies k (n,), powers (n,)); "c" with k = 0 is a monomial.
@@ -387,7 +387,7 @@ class ClosedForm:
         """M(q) as a SymPy ``Matrix`` (n, n)."""
         sp = _sympy()
         M = sp.zeros(self.n, self.n)
-        for (i, j), poly in zip(_upper(self.n), self._mass):
+        for (i, j), poly in zip(trigpoly.upper_entries(self.n), self._mass):
             M[i, j] = M[j, i] = self._sym_poly(poly)
         return M
 
@@ -470,7 +470,7 @@ class ClosedForm:
         lines += ["void mass_matrix(const double *q, double *M)", "{"]
         lines += trig_defs(self._mass)
         lines.append("    (void)q;")
-        for (i, j), poly in zip(_upper(n), self._mass):
+        for (i, j), poly in zip(trigpoly.upper_entries(n), self._mass):
             lines.append(f"    M[{i * n + j}] = {c_poly(poly)};")
             if i != j:
                 lines.append(f"    M[{j * n + i}] = M[{i * n + j}];")
@@ -548,7 +548,7 @@ class ClosedForm:
             return " + ".join("*".join([py_coef(poly[key])] + py_trig(key)) for key in sorted(poly, key=_order))
 
         body = ["", f"M = zeros({self.n}, {self.n})"]
-        for (i, j), poly in zip(_upper(self.n), self._mass):
+        for (i, j), poly in zip(trigpoly.upper_entries(self.n), self._mass):
             body.append(f"M[{i}, {j}] = M[{j}, {i}] = {py_poly(poly)}")
         body.append(f"C = zeros({self.n}, {self.n})")
         for i, j in itertools.product(range(self.n), repeat=2):
@@ -606,7 +606,7 @@ class ClosedForm:
         pn = [_latex_name(x) for x in self.parameter_names]
         flat = lambda terms: [a for t in terms for a in t]  # noqa: E731
         out = []
-        for (i, j), poly in zip(_upper(self.n), self._mass):
+        for (i, j), poly in zip(trigpoly.upper_entries(self.n), self._mass):
             out.append((f"M_{{{_idx(i, j, self.n)}}}", flat(self._latex_terms(poly, qn, pn, shorthand, digits))))
         for i, j in itertools.product(range(self.n), repeat=2):
             e = self._christoffel[i][j]
@@ -730,10 +730,6 @@ class ClosedForm:
                     yield from p
         for p in self._gravity:
             yield from p
-
-
-def _upper(n):
-    return [(i, j) for i in range(n) for j in range(i, n)]
 
 
 def _idx(i, j, n):
@@ -1035,7 +1031,7 @@ def _build(system, s: System, params, symbolic) -> ClosedForm:
     mass = tuple(_clean(e, tol_m) for e in entries[:n_m])
     potential = _clean(entries[n_m], tol_v)
     square = [[None] * n for _ in range(n)]
-    for (i, j), e in zip(_upper(n), mass):
+    for (i, j), e in zip(trigpoly.upper_entries(n), mass):
         square[i][j] = square[j][i] = e
     per = tp.periodic
     dM = [[[_diff(square[i][j], k, per) for k in range(n)] for j in range(n)] for i in range(n)]

@@ -391,7 +391,10 @@ def test_latex_read_back_equals_the_engine(forms_of, refs, key, mode, shorthand)
         assert _rel(gC, Cr[s] if Cr is not None else sC) < RTOL
 
 
-@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex is not installed (apt: texlive-latex-base)")
+@pytest.mark.skipif(
+    shutil.which("pdflatex") is None,
+    reason="pdflatex is not installed (Debian: texlive-latex-base; .ci/run installs it where it runs as root)",
+)
 def test_standalone_latex_compiles(forms_of, tmp_path):
     for mode in (False, "base"):
         (tmp_path / "cf.tex").write_text(forms_of["phantom", mode].latex(standalone=True))

@@ -30,7 +30,7 @@ def test_readme_first_examples_run():
     expected = np.array(
         [[p["M"] + p["m"], p["m"] * p["l"] * np.cos(th)], [p["m"] * p["l"] * np.cos(th), p["m"] * p["l"] ** 2]]
     )
-    np.testing.assert_allclose(np.asarray(scope["M"]).shape, (100, 2, 2))
+    assert np.asarray(scope["M"]).shape == (100, 2, 2)
     np.testing.assert_allclose(
         np.asarray(dynamo.mass_matrix(scope["L"], scope["q"], scope["qd"], p)), expected, rtol=1e-14
     )

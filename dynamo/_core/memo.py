@@ -67,11 +67,6 @@ class _PerModel:
             self._memo.clear()
             self._strong.clear()
 
-    def cache_size(self) -> int:
-        """How many values are kept, over all models."""
-        with self._lock:
-            return sum(len(t) for t in self._memo.values()) + len(self._strong)
-
 
 def per_model(maxsize: int = 64) -> Callable[[Callable[..., T]], Callable[..., T]]:
     """Decorator: memoize ``fn(model, *key)`` per model, weakly (see the module docstring);

@@ -106,7 +106,8 @@ def max_grid_samples(n: int) -> int:
     return _PERIODIC**n * (n * (n + 1) // 2 + 1)
 
 
-def _upper(n):
+def upper_entries(n):
+    """``(i, j)`` with ``i <= j``, row by row: the order of M's entries in a plan's terms."""
     return [(i, j) for i in range(n) for j in range(i, n)]
 
 
@@ -121,9 +122,9 @@ def _basis_matrix(periodic: bool) -> Tuple[np.ndarray, np.ndarray]:
 
 def _rates(n: int) -> np.ndarray:
     """The ``n(n+1)/2 + 1`` rates at which L is sampled: 0, then ``s e_i`` and ``s(e_i + e_j)``
-    in the order of :func:`_upper`."""
+    in the order of :func:`upper_entries`."""
     eye = np.eye(n)
-    return np.stack([np.zeros(n)] + [eye[i] + eye[j] if i != j else eye[i] for i, j in _upper(n)]) * _RATE
+    return np.stack([np.zeros(n)] + [eye[i] + eye[j] if i != j else eye[i] for i, j in upper_entries(n)]) * _RATE
 
 
 def _polarize(values, n: int, xp):
@@ -135,7 +136,7 @@ def _polarize(values, n: int, xp):
     ``s`` is large so that T dwarfs V and the subtraction loses nothing. (:func:`check`
     confirms that L is natural.)
     """
-    upper = _upper(n)
+    upper = upper_entries(n)
     T = (values[:, 1:] - values[:, :1]) / _RATE**2
     diag = {i: T[:, e] for e, (i, j) in enumerate(upper) if i == j}
     M = [2.0 * T[:, e] if i == j else T[:, e] - diag[i] - diag[j] for e, (i, j) in enumerate(upper)]
@@ -438,7 +439,7 @@ def check(
     table = _compiled_table(L, n)
     sampled = _polarize(table(q, _rates(n), params), n, np)
     L_ref = table(q, rates, params).reshape(-1)
-    upper = _upper(n)
+    upper = upper_entries(n)
     M_got = np.stack([M_fit[i, j] for i, j in upper], 1)[:: len(rates)]
     V_fit = V_fit[:: len(rates)]
     rtol = _CHECK_RTOL if jnp.dtype(dtype) == jnp.float64 else _CHECK_RTOL_FLOAT32
@@ -597,7 +598,7 @@ def _gradient_entries(tp, entry_terms, coef, features, like):
 
 
 def _square(tp, entries, like):
-    upper = _upper(tp.n)
+    upper = upper_entries(tp.n)
     M = [[None] * tp.n for _ in range(tp.n)]
     for (i, j), v in zip(upper, entries):
         M[i][j] = M[j][i] = v
@@ -643,7 +644,7 @@ class _CompactTables:
 
 @functools.lru_cache(maxsize=32)
 def _compact_tables(tp: TrigPlan) -> _CompactTables:
-    n, upper = tp.n, _upper(tp.n)
+    n, upper = tp.n, upper_entries(tp.n)
     index: Dict[Tuple[int, ...], int] = {}
     for _, m in tp.terms:
         index.setdefault(m, len(index))
@@ -719,7 +720,7 @@ def _compact_dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, bias: bool
     if not bias:
         return M, None
     trailing = (1,) * (q.ndim - 1)
-    pairs = jnp.stack([float(w) * qd[i] * qd[j] for w, (i, j) in zip(tables.pair_weight, _upper(n))])
+    pairs = jnp.stack([float(w) * qd[i] * qd[j] for w, (i, j) in zip(tables.pair_weight, upper_entries(n))])
     weights = a.reshape((-1,) + trailing) - 0.5 * dot(A.T, pairs)  # (F_t, *b)
     ones = jnp.ones((n_coef,), q.dtype)
     phidot, force = None, []
@@ -770,7 +771,7 @@ def dynamics(tp: TrigPlan, coef: Array, q: Array, qd: Array, compact: bool = Fal
     like = q[0]
     features = _Features(tp, q)
     entries = _entries(tp)
-    upper = _upper(n)
+    upper = upper_entries(n)
     M_up = _mass_entries(tp, coef, features, like)
     dM_up = [_gradient_entries(tp, e, coef, features, like) for e in entries[:-1]]  # [entry][k]
     G = _gradient_entries(tp, entries[-1], coef, features, like)
