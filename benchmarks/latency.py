@@ -6,7 +6,8 @@ floor measured in the same run (a trivial jitted function called the same way).
 For each System method (PHANToM, C-arm, the 6-DOF arm read from its MJCF file, the UR5 and
 the Panda read from the URDF files of ``example-robot-data``) and each
 engine function on a user's Lagrangian (the README's cart-pole), at one float64 state:
-3 warm-up calls, then the median of 15 timed calls (each blocks on its result). Also the
+10 warm-up calls, then the median of 101 timed calls (each blocks on its result; 15 gave
+medians that moved by ±30 % between runs on the 2-core machine). Also the
 first call of a registered robot in a fresh process with the plan cache warm (the second
 of two fresh processes sharing one DYNAMO_PLAN_CACHE folder). Writes ``latency.json`` and
 ``latency.md`` to OUT_DIR (default ``benchmarks/results/cpu-<date>/latency``).
@@ -39,7 +40,7 @@ print(time.perf_counter() - t0)
 """
 
 
-def _median_call(fn, warm=3, reps=15):
+def _median_call(fn, warm=10, reps=101):
     import jax
 
     for _ in range(warm):
@@ -190,7 +191,7 @@ def main(argv=None) -> int:
         json.dump(dict(meta=meta, records=records), fh, indent=1)
     lines = [
         f"Repeated-call latency, {meta['date']}, {meta['machine']}, load {meta['load_average']}, "
-        f"jax {meta['jax']}, float64; median of 15 after 3 warm-ups\n",
+        f"jax {meta['jax']}, float64; median of 101 after 10 warm-ups\n",
         "| what | call | per call | × JAX floor |",
         "|---|---|---|---|",
     ]

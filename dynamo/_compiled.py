@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine
-from dynamo._core.validation import is_concrete, is_concrete_tree, user_stacklevel
+from dynamo._core.validation import is_concrete_tree, user_stacklevel
 from dynamo._forms import Engine, Form, FormData, Trigonometric, chain_of, elementwise_forces, resolve, system_of
 from dynamo.errors import InputError
 
@@ -76,11 +76,13 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
     if layout not in LAYOUTS:
         raise InputError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
     s = system_of(model)
-    out, batch_shapes, wide = [], [], False
+    n = s.n_dof
+    axis = 0 if layout == "batch_last" else -1
+    out, batch_shapes, dtypes, wide = [], [], [], False
     for entry in named:
         name, x = entry[0], entry[1]
-        size = entry[2] if len(entry) > 2 else s.n_dof
-        if isinstance(x, (jax.Array, jax.core.Tracer)):
+        size = entry[2] if len(entry) > 2 else n
+        if type(x) is np.ndarray or isinstance(x, (jax.Array, jax.core.Tracer)):
             a = x
         elif isinstance(x, (str, bytes)) or x is None:
             raise InputError(f"{name} must be a numeric array of shape (..., {size}), got {type(x).__name__} {x!r}")
@@ -89,33 +91,32 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
                 a = np.asarray(x)
             except (TypeError, ValueError):
                 raise InputError(f"{name} must be a numeric array, got {type(x).__name__}") from None
-        kind = np.dtype(a.dtype).kind
-        if kind == "b" or kind not in "iuf":
-            raise InputError(f"{name} must be a real floating-point array, got dtype {a.dtype}")
-        if kind in "iu":
+        dt = a.dtype
+        if dt.kind not in "iuf":
+            raise InputError(f"{name} must be a real floating-point array, got dtype {dt}")
+        if dt.kind != "f":
             a = a.astype(jax.dtypes.canonicalize_dtype(np.float64))
-        if isinstance(a, np.ndarray) and a.dtype == np.float64 and not jax.config.jax_enable_x64:
+            dt = a.dtype
+        if dt == np.float64 and isinstance(a, np.ndarray) and not jax.config.jax_enable_x64:
             wide = True
-        axis = 0 if layout == "batch_last" else -1
-        if a.ndim < 1 or a.shape[axis] != size or (layout == "batch_last" and a.ndim > 2):
+        shape = a.shape
+        if not shape or shape[axis] != size or (axis == 0 and len(shape) > 2):
             want = f"({size},) or ({size}, B)" if layout == "batch_last" else f"({size},) or (..., {size})"
-            what = (
-                f"n = {size} coordinates {', '.join(s.q_names)}"
-                if size == s.n_dof and name != "u"
-                else f"{size} entries"
-            )
-            raise InputError(f"{name} must have shape {want} ({layout}; {what}), got {tuple(a.shape)}")
-        if is_concrete(a):
+            what = f"n = {size} coordinates {', '.join(s.q_names)}" if size == n and name != "u" else f"{size} entries"
+            raise InputError(f"{name} must have shape {want} ({layout}; {what}), got {tuple(shape)}")
+        if not isinstance(a, jax.core.Tracer):
             host = np.asarray(a)
             if not np.isfinite(host).all():
                 bad = np.argwhere(~np.isfinite(host))[0].tolist()
                 raise InputError(f"{name} contains a non-finite value (NaN or inf) at index {bad}")
         out.append(a)
-        batch_shapes.append(tuple(a.shape[1:]) if layout == "batch_last" else tuple(a.shape[:-1]))
-    if len(set(batch_shapes)) != 1:
+        dtypes.append(dt)
+        batch_shapes.append(shape[1:] if axis == 0 else shape[:-1])
+    if any(b != batch_shapes[0] for b in batch_shapes):
         shapes = ", ".join(f"{e[0]} {tuple(np.shape(a))}" for e, a in zip(named, out))
         raise InputError(f"{', '.join(e[0] for e in named)} must have the same batch shape, got {shapes}")
-    dtype = np.dtype(jax.dtypes.canonicalize_dtype(np.result_type(*[a.dtype for a in out])))
+    dtype = dtypes[0] if all(d == dtypes[0] for d in dtypes) else np.result_type(*dtypes)
+    dtype = np.dtype(jax.dtypes.canonicalize_dtype(dtype))
     if wide:
         warn_float32(dtype)
     return out, dtype
@@ -144,8 +145,7 @@ def evaluate(
         if key[0] is not None:
             with _CACHE_LOCK:
                 _RESOLVED.setdefault(model, {})[key] = dyn
-    data = dyn.prepare(params)
-    return dyn.program(quantity, layout)(data, *[_as(a, dtype) for a in arrays])
+    return dyn.run(quantity, layout, params, [_as(a, dtype) for a in arrays])
 
 
 def batched(fn, form: Form, model, layout: str, ndim: int, uses_forces: bool = True):
@@ -191,6 +191,8 @@ class CompiledDynamics:
         self.form = form
         self.dtype = jnp.dtype(dtype)
         self._published: Optional[FormData] = None
+        self._published_flat = None
+        self._packing_spec = None
         self._lock = threading.Lock()
         self._programs = {}
 
@@ -240,10 +242,54 @@ class CompiledDynamics:
                 self._programs[key] = prog
         return prog
 
+    def packed_program(self, quantity: str, layout: str = "batch_first"):
+        """:meth:`program` with the form's data packed into one vector: ``(flat, *states)``,
+        ``flat`` of this object's dtype as :meth:`pack` makes it. Each leaf of an argument costs
+        dispatch (~0.4 µs on CPU; a URDF tree's data has over a hundred), so the public methods
+        pass one."""
+        key = ("packed", quantity, layout)
+        prog = self._programs.get(key)
+        if prog is None:
+            run = _program(self._model, self.form, quantity, layout)
+            packing = self._packing()
+
+            def run_packed(flat, *states):
+                return run(packing.unpack(flat), *states)
+
+            with self._lock:
+                prog = self._programs.get(key) or jax.jit(run_packed)
+                self._programs[key] = prog
+        return prog
+
+    def _packing(self) -> "_Packing":
+        if self._packing_spec is None:
+            self._packing_spec = _Packing.of(self.prepare(None), self.dtype)
+        return self._packing_spec
+
+    def pack(self, params: Optional[Mapping[str, Any]] = None):
+        """The form's data at ``params`` (default: the published values, packed once) as the
+        one vector :meth:`packed_program` takes, or ``None`` where it does not pack (leaves of
+        another dtype or structure)."""
+        if params is None:
+            if self._published_flat is None:
+                packing = self._packing()
+                flat = packing.pack(self.prepare(None))
+                with jax.ensure_compile_time_eval():
+                    self._published_flat = jax.device_put(np.asarray(flat))
+            return self._published_flat
+        return self._packing().pack(self.prepare(params))
+
+    def run(self, quantity: str, layout: str, params, arrays):
+        """The result of ``quantity`` at ``params`` for checked state ``arrays`` (see
+        :func:`state_arrays`), through the packed program where the data packs."""
+        flat = self.pack(params) if self._packing().packs else None
+        if flat is None:
+            return self.program(quantity, layout)(self.prepare(params), *arrays)
+        return self.packed_program(quantity, layout)(flat, *arrays)
+
     def _call(self, quantity, layout, params, *named):
         arrays, _ = state_arrays(self.model, layout, *named)
-        data = self.prepare(params)
-        return self.program(quantity, layout)(data, *[_as(a, self.dtype) for a in arrays])
+        return self.run(quantity, layout, params, [_as(a, self.dtype) for a in arrays])
 
     def mass_matrix(self, q, params=None, *, layout: str = "batch_first") -> Array:
         """M(q) ``(..., n, n)`` (batch_last: ``(n, n, B)``), kg, kg m²."""
@@ -262,8 +308,8 @@ class CompiledDynamics:
         return self._call("gravity", layout, params, ("q", q))
 
     def coriolis_matrix(self, q, qd, params=None, *, layout: str = "batch_first") -> Array:
-        """The Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric): from this form's M
-        for a rigid tree (forward JVPs of M), by the engine otherwise."""
+        """The Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric): ``½ ∂b/∂q̇`` of
+        this form's bias for a natural Lagrangian (forward JVPs in q̇), by the engine otherwise."""
         return self._call("coriolis_matrix", layout, params, ("q", q), ("qd", qd))
 
     def forward_dynamics(self, q, qd, u, params=None, *, layout: str = "batch_first") -> Array:
@@ -281,18 +327,49 @@ class CompiledDynamics:
         return self._call("energy", layout, params, ("q", q), ("qd", qd))
 
 
+class _Packing:
+    """How a form's data (a pytree of float arrays of one dtype) packs into one vector and
+    back: the tree's structure and leaf shapes, fixed by the published data (checked
+    parameters always have the published shapes)."""
+
+    def __init__(self, treedef, shapes, dtype, packs: bool):
+        self.treedef, self.shapes, self.dtype, self.packs = treedef, shapes, dtype, packs
+        self.sizes = [int(np.prod(s, dtype=np.int64)) for s in shapes]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int).tolist()
+
+    @classmethod
+    def of(cls, data, dtype) -> "_Packing":
+        leaves, treedef = jax.tree_util.tree_flatten(data)
+        packs = bool(leaves) and all(
+            jnp.dtype(v.dtype if hasattr(v, "dtype") else np.asarray(v).dtype) == dtype for v in leaves
+        )
+        return cls(treedef, [tuple(np.shape(v)) for v in leaves], dtype, packs)
+
+    def pack(self, data):
+        leaves, treedef = jax.tree_util.tree_flatten(data)
+        if treedef != self.treedef or [tuple(np.shape(v)) for v in leaves] != self.shapes:
+            return None
+        if is_concrete_tree(leaves):
+            return np.concatenate([np.ravel(np.asarray(v, self.dtype)) for v in leaves])
+        return jnp.concatenate([jnp.ravel(jnp.asarray(v, self.dtype)) for v in leaves])
+
+    def unpack(self, flat):
+        leaves = [flat[o : o + n].reshape(s) for o, n, s in zip(self.offsets, self.sizes, self.shapes)]
+        return jax.tree_util.tree_unflatten(self.treedef, leaves)
+
+
 def _as(a, dtype):
     """``a`` (a NumPy array, a JAX array or a tracer) in ``dtype``, without a copy if it is."""
     return a if a.dtype == dtype else a.astype(dtype)
 
 
-def christoffel_from_mass_matrix(mass_matrix, q: Array, qd: Array) -> Array:
-    """The Christoffel C ``(n, n)`` of ``q ↦ M(q)`` at one state: ``C_ij = Σ_k Γ_ijk q̇_k``
-    with ``Γ_ijk = ½ (∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i)``, i.e. ``C = ½ (Ṁ + J − Jᵀ)``
-    with ``Ṁ`` the JVP of M along q̇ and ``J = ∂(M(q) q̇)/∂q`` (n forward JVPs)."""
-    M_dot = jax.jvp(mass_matrix, (q,), (qd,))[1]
-    J = jax.jacfwd(lambda q_: mass_matrix(q_) @ qd)(q)
-    return 0.5 * (M_dot + J - J.T)
+def christoffel_from_bias(bias, qd: Array) -> Array:
+    """The Christoffel C ``(n, n)`` at one state from ``v ↦ b(q, v) = C(q, v) v + G(q)`` (q
+    fixed) of a natural Lagrangian ``L = ½ q̇ᵀMq̇ − V``: ``C_ij = Σ_k Γ_ijk q̇_k`` with
+    ``Γ_ijk`` symmetric in ``j, k``, so ``∂b_i/∂q̇_j = 2 C_ij`` and ``C = ½ ∂b/∂q̇``: n forward
+    JVPs of the bias in q̇ alone (the kinematics of q is shared; about half the cost of
+    differentiating M in q on a 7-DOF tree)."""
+    return 0.5 * jax.jacfwd(bias)(qd)
 
 
 def _program(model_ref, form: Form, quantity: str, layout: str):
@@ -318,9 +395,9 @@ def _program(model_ref, form: Form, quantity: str, layout: str):
             natural = isinstance(form, Trigonometric) or chain_of(model) is not None
             if natural and form.gives_mass_matrix and not isinstance(form, Engine):
                 # L = ½ q̇ᵀMq̇ − V (a rigid tree, or checked by the trigonometric plan): the
-                # Christoffel C from the form's M, no derivative of L
-                return lambda q, qd: christoffel_from_mass_matrix(
-                    lambda q_: form.mass_matrix_and_bias(model, data, q_, jnp.zeros_like(q_))[0], q, qd
+                # Christoffel C from the form's bias, no derivative of L
+                return lambda q, qd: christoffel_from_bias(
+                    lambda v: form.mass_matrix_and_bias(model, data, q, v)[1], qd
                 ), None
             return lambda q, qd: engine.coriolis_matrix(L, q, qd, data.params), None
         return lambda q, qd: engine.energy(L, q, qd, data.params), None  # energy

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine, fastdyn, trigpoly
-from dynamo._core.memo import per_model
+from dynamo._core.memo import per_model, weak
 from dynamo._core.validation import is_concrete_tree, param_items
 from dynamo.errors import InputError
 from dynamo.systems import System
@@ -92,6 +92,9 @@ class FormData(NamedTuple):
 
     params: dict
     coefficients: Optional[Array] = None
+    #: a rigid tree's spatial inertias ``(n, 6, 6)`` and gravity ``(3,)`` at ``params`` (the
+    #: articulated-body form; computed in the program where ``None``)
+    inertias: Optional[Tuple[Array, Array]] = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -234,10 +237,26 @@ class ArticulatedBody(Form):
     def check(self, model):
         _need_chain(self, model)
 
+    def prepare(self, model, params):
+        """The parameters and the tree's spatial inertias at them: computed once here, not in
+        every call's program (a quarter of a 9-joint tree's single-state bias), by one
+        compiled program for concrete parameters, in the graph for traced ones."""
+        leaves = list(params.values())
+        dtype = jnp.result_type(*leaves) if leaves else jnp.result_type(float)
+        if all(not isinstance(v, jax.core.Tracer) for v in leaves):
+            with jax.ensure_compile_time_eval():  # concrete, also when first called under a user's jit
+                inertias = _spatial_inertia_program(model, jnp.dtype(dtype).name)(params)
+        else:
+            inertias = chain_of(model).spatial_inertias(params, dtype)
+        return FormData(params, None, inertias)
+
     @staticmethod
     def _structure(model, data, q):
         tree = chain_of(model)
-        inertia6, gravity = tree.spatial_inertias(data.params, q.dtype)
+        if data.inertias is None:
+            inertia6, gravity = tree.spatial_inertias(data.params, q.dtype)
+        else:
+            inertia6, gravity = (jnp.asarray(x, q.dtype) for x in data.inertias)
         return tree, tree.joint_transform, tree.motion_subspaces(), inertia6, gravity, _armature(tree, data, q)
 
     def mass_matrix_and_bias(self, model, data, q, qd):
@@ -256,6 +275,14 @@ class ArticulatedBody(Form):
         tree, jt, S, inertia6, gravity, armature = self._structure(model, data, q)
         tau = _forces(model, data, q, qd, u)
         return fastdyn.articulated_body_forward_dynamics(jt, S, q, qd, tau, inertia6, gravity, tree.parent, armature)
+
+
+@per_model(4)
+def _spatial_inertia_program(model, dtype: str):
+    """``params -> (inertia6 (n, 6, 6), gravity (3,))`` of a rigid tree, compiled once per
+    model and dtype."""
+    get = weak(model)
+    return jax.jit(lambda params: chain_of(get()).spatial_inertias(params, jnp.dtype(dtype)))
 
 
 #: Environment variable naming a folder where trigonometric plans (and the reason one does

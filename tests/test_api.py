@@ -193,6 +193,24 @@ def test_published_system_methods_compile_once():
     assert c.count == 0
 
 
+def test_packed_data_gives_what_the_form_data_gives(cart):
+    """The methods pass a form's data as one packed vector: the same numbers as the program
+    taking the FormData, at the published and at given parameters, and the same gradient in
+    the parameters through the packing."""
+    dyn = dynamo.compiled(cart, "auto")
+    q, qd, _ = (x[0] for x in _rng_states(2, (1,), seed=3))
+    p = dict(CART, mp=0.45)
+    for params in (None, p):
+        packed = dyn.packed_program("bias")(dyn.pack(params), q, qd)
+        plain = dyn.program("bias")(dyn.prepare(params), q, qd)
+        np.testing.assert_array_equal(np.asarray(packed), np.asarray(plain))
+        np.testing.assert_array_equal(np.asarray(cart.bias(q, qd, params)), np.asarray(plain))
+    grad_packed = jax.grad(lambda pp: cart.bias(q, qd, pp).sum())(p)
+    grad_plain = jax.grad(lambda pp: dyn.program("bias")(dyn.prepare(pp), q, qd).sum())(p)
+    for k in CART:
+        np.testing.assert_allclose(grad_packed[k], grad_plain[k], rtol=1e-15, atol=1e-15, err_msg=k)
+
+
 def test_transformations_of_the_public_functions(cart):
     q, qd, u = (x[0] for x in _rng_states(2, (1,), seed=2))
     p = dict(CART)

@@ -375,10 +375,11 @@ class System:
         return self._evaluate("gravity", params, form, (("q", q),))
 
     def coriolis_matrix(self, q, qd, params=None, *, form="auto") -> Array:
-        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric). Where the form gives M
-        of a natural Lagrangian (``"auto"`` picks it: the trigonometric form, or a rigid
-        tree's ``"aba"`` / ``"jacobian"``), C comes from that M,
-        ``½ (Ṁ + ∂(M q̇)/∂q − ∂(M q̇)/∂qᵀ)``, by forward JVPs of M; otherwise (``"engine"``,
+        """Christoffel C(q, q̇) ``(..., n, n)`` (Ṁ − 2C skew-symmetric). Where the form gives
+        the bias of a natural Lagrangian (``"auto"`` picks it: the trigonometric form, or a
+        rigid tree's ``"aba"`` / ``"jacobian"``), C comes from that bias,
+        ``C = ½ ∂b/∂q̇`` (b = C q̇ + G is quadratic in q̇ with Christoffel symbols symmetric in
+        their last two indices), by forward JVPs in q̇; otherwise (``"engine"``,
         ``"linearized"``, and ``"auto"`` where neither applies) from the engine's third
         derivatives of L. The two agree to ~1e-13 (tests/test_api.py, tests/test_loaders.py)."""
         return self._evaluate("coriolis_matrix", params, form, (("q", q), ("qd", qd)))
