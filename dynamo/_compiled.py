@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dynamo._core import engine
-from dynamo._core.validation import is_concrete_tree, user_stacklevel
+from dynamo._core.validation import all_finite, is_concrete_tree, user_stacklevel
 from dynamo._forms import Engine, Form, FormData, Trigonometric, chain_of, elementwise_forces, resolve, system_of
 from dynamo.errors import InputError
 
@@ -106,7 +106,7 @@ def state_arrays(model, layout: str, *named) -> Tuple[list, Any]:
             raise InputError(f"{name} must have shape {want} ({layout}; {what}), got {tuple(shape)}")
         if not isinstance(a, jax.core.Tracer):
             host = np.asarray(a)
-            if not np.isfinite(host).all():
+            if not all_finite(host):
                 bad = np.argwhere(~np.isfinite(host))[0].tolist()
                 raise InputError(f"{name} contains a non-finite value (NaN or inf) at index {bad}")
         out.append(a)

@@ -26,7 +26,7 @@ import numpy as np
 
 from dynamo._core import engine
 from dynamo._core.memo import per_model, weak
-from dynamo._core.validation import user_stacklevel
+from dynamo._core.validation import all_finite, user_stacklevel
 from dynamo.errors import InputError
 
 __all__ = [
@@ -96,7 +96,7 @@ def _check_array(x, name: str):
             "batch with jax.vmap (or use a System's methods, which take (..., n))"
         )
     host = np.asarray(a)
-    if not np.isfinite(host).all():
+    if not all_finite(host):
         raise InputError(
             f"{name} contains a non-finite value (NaN or inf) at index {int(np.argwhere(~np.isfinite(host))[0][0])}"
         )
@@ -144,7 +144,7 @@ def _call(name: str, L: Callable, arrays, params, force=None, input_map=None):
         raise InputError(f"{name}: L fails on q of shape {shape}: {type(err).__name__}: {first}") from None
     if concrete:
         host = np.asarray(out)
-        if not np.isfinite(host).all():
+        if not all_finite(host):
             raise InputError(
                 f"{name}: the result is not finite at this finite state: M(q) is singular or not "
                 "positive definite there (zero masses or inertias?), or L overflows"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping, Optional, Sequence
 
 import jax
@@ -10,12 +11,29 @@ import numpy as np
 
 from dynamo.errors import InputError, ParameterError
 
-__all__ = ["as_array", "check_params", "is_concrete", "is_concrete_tree", "param_items", "user_stacklevel"]
+__all__ = [
+    "all_finite",
+    "as_array",
+    "check_params",
+    "is_concrete",
+    "is_concrete_tree",
+    "param_items",
+    "user_stacklevel",
+]
 
 
 def is_concrete(x: Any) -> bool:
     """True when ``x`` holds values (not a tracer inside jit/vmap/grad)."""
     return not isinstance(x, jax.core.Tracer)
+
+
+def all_finite(host: np.ndarray) -> bool:
+    """Whether every entry of the host array is finite. Small arrays (a state, a parameter)
+    are checked in Python: a NumPy ufunc on them costs ~10 µs more in the call that follows
+    than its own ~2 µs (measured before a jitted call on the 2-core CPU; docs/performance.md#call-latency)."""
+    if host.size <= 64 and host.dtype.kind in "biuf":
+        return all(map(math.isfinite, host.ravel().tolist()))
+    return bool(np.isfinite(host).all())
 
 
 def is_concrete_tree(tree: Any) -> bool:
@@ -72,7 +90,7 @@ def as_array(
         }[batch]
         raise InputError(f"{name} must have shape {want}, got {shape}")
     # numpy, not jnp: inside a jit trace even a constant becomes a tracer under jnp ops.
-    if is_concrete(arr) and not np.isfinite(np.asarray(arr)).all():
+    if is_concrete(arr) and not all_finite(np.asarray(arr)):
         bad = np.argwhere(~np.isfinite(np.asarray(arr)))[0].tolist()
         raise InputError(f"{name} contains a non-finite value (NaN or inf) at index {bad}")
     return arr
@@ -119,7 +137,7 @@ def check_params(
             host = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as err:
             raise ParameterError(f"param {key!r} of {owner} must be a real number, got {value!r}") from err
-        if not np.isfinite(host).all():
+        if not all_finite(host):
             raise ParameterError(f"param {key!r} of {owner} must be finite, got {value!r}")
         if key in positive and not (host > 0).all():
             raise ParameterError(f"param {key!r} of {owner} must be positive, got {value!r}")
