@@ -421,7 +421,9 @@ def _preprocess(
         raise InputError(f"{where}: {N} samples, all within the {edge} filter edge samples trimmed at each end")
     keep = slice(edge, N - edge, max(1, int(downsample)))
     report.update(trimmed_each_end=edge, downsample=int(downsample))
+    full = {"q": qf, "qd": qdf, "qdd": qddf, "keep": keep, "low": low if filter == "butterworth" else None}
     return {
+        "full": full,
         "t": t[keep],
         "q": qf[keep],
         "qd": qdf[keep],
@@ -676,6 +678,7 @@ def from_log(
     prior_weight: float = 1e-6,
     share_threshold: float = 0.01,
     min_speed: float = 0.0,
+    parallel_filter: bool = False,
     seed: int = 0,
 ) -> LogIdentification:
     """Identify a robot's inertial and joint parameters from a recorded log.
@@ -697,6 +700,13 @@ def from_log(
         column-scaled base regressor's singular value along it exceeds this fraction of the
         largest.
       downsample: keep every k-th sample after filtering.
+      parallel_filter: with the Butterworth filter, fit the regressor low-passed as the
+        torque is (Gautier's parallel filtering), so that the filtered equations hold
+        exactly for the linear-in-parameters model, also where the friction columns
+        (``tanh(q̇/v)``) jump at a velocity reversal and the low-passed torque does not. On
+        the UR5 test log it halves the friction and damping biases (opt-in: the weakly
+        excited parameters then move by more between XLA's optimization levels than
+        without, not yet explained; docs/identification.md).
       true_params, true_offsets: the true values (tests, simulated logs): adds
         ``base_param_max_rel_error`` and ``excited_base_param_max_rel_error`` to the metrics.
       physical: run the physically consistent fit (else ``params`` are the WLS base values
@@ -755,7 +765,18 @@ def from_log(
             f"{pre['report']['trimmed_each_end']}..), too few for {p_fit} parameters: need at least "
             f"{need} (10 equations per parameter)"
         )
-    Y_all = regressor_rows(system, pre["q"][train], pre["qd"][train], pre["qdd"][train])
+    if parallel_filter and pre["full"]["low"] is not None:
+        # the regressor filtered as the torque was (Gautier's parallel filtering): τ_f = low(Y) π
+        # holds exactly for the linear-in-π model, also across the friction columns' jumps at
+        # velocity reversals, which the low-passed torque smooths and tanh(q̇_f) does not
+        full = pre["full"]
+        Nf = full["q"].shape[0]
+        Yfull = regressor_rows(system, full["q"], full["qd"], full["qdd"])
+        cols = Yfull.shape[1]
+        Yfull = full["low"](Yfull.reshape(Nf, n * cols)).reshape(Nf, n, cols)
+        Y_all = Yfull[full["keep"]][train].reshape(-1, cols)
+    else:
+        Y_all = regressor_rows(system, pre["q"][train], pre["qd"][train], pre["qdd"][train])
     try:
         speed = np.broadcast_to(np.asarray(min_speed, float), (n,))
     except ValueError:
@@ -829,6 +850,7 @@ def from_log(
         "standard_error_inflation": float(inflation),
         "fitted_equations": int(rows.sum()),
         "min_speed": speed.tolist(),
+        "parallel_filter": bool(parallel_filter and pre["full"]["low"] is not None),
         "unidentifiable": list(base.unidentifiable),
         "preprocessing": pre["report"],
         "physical_fit": info,

@@ -142,6 +142,11 @@ def _parser() -> argparse.ArgumentParser:
         default=0.0,
         help="fit only equations of joints moving at least this fast (rad/s), e.g. to skip stiction",
     )
+    i.add_argument(
+        "--parallel-filter",
+        action="store_true",
+        help="fit the regressor low-passed as the torque is (Butterworth; Gautier's parallel filtering)",
+    )
     i.add_argument("--physical-steps", type=int, default=4000, help="optax steps of the physically consistent fit")
     i.add_argument("--no-physical", action="store_true", help="skip the physically consistent fit")
     i.add_argument(
@@ -390,6 +395,7 @@ def _identify(args) -> int:
         physical=not args.no_physical,
         physical_steps=args.physical_steps,
         min_speed=args.min_speed,
+        parallel_filter=args.parallel_filter,
     )
     result.write(args.out, force=args.force)
     print(result.summary())

@@ -176,6 +176,29 @@ def test_base_parameters_recovered(result):
     assert max(m["base_param_rel_errors"][nm] for nm in strong) < 0.015
 
 
+def test_parallel_filtering_reduces_the_joint_term_bias(result, ur5, log_csv):
+    """``parallel_filter=True`` fits the regressor low-passed as the torque is, so the friction
+    columns' jumps at velocity reversals are smoothed on both sides of the equations: the
+    worst relative error of the excited friction and damping base parameters falls (on this
+    log, measured 3.1 % → 2.0 %, shoulder_lift_joint/damping, at XLA's default optimization
+    and at -O0), and the held-out prediction stays within 1.5x the noise."""
+    pf = identify.from_log(
+        ur5, log_csv, true_params=true_joint_params(ur5, JOINT), min_speed=0.05, parallel_filter=True, physical=False
+    )
+    assert pf.metrics["parallel_filter"] and not result.metrics["parallel_filter"]
+
+    def joint_terms_worst(m):
+        return max(
+            e
+            for nm, e in m["base_param_rel_errors"].items()
+            if ("/friction" in nm or "/damping" in nm) and m["base_param_torque_share"][nm] >= 0.01
+        )
+
+    plain, parallel = joint_terms_worst(result.metrics), joint_terms_worst(pf.metrics)
+    assert parallel < 0.025 and parallel < 0.8 * plain, (parallel, plain)
+    assert pf.metrics["heldout_torque_rel_rmse"]["overall"] < 1.5 * NOISE
+
+
 def test_physically_consistent_params(result, ur5):
     """The full parameters: positive masses, positive definite central inertias satisfying the
     triangle inequalities, non-negative joint terms; usable in forward dynamics."""

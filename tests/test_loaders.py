@@ -347,9 +347,9 @@ def test_mjcf_joint_ref_and_degrees():
     assert _rel(s.mass_matrix(q, form="aba"), ref["M"]) <= TOL and _rel(s.bias(q, qd, form="aba"), ref["bias"]) <= TOL
 
 
-def test_coriolis_from_the_tree_mass_matrix(tree):
-    """C from the composite-rigid-body M (forward JVPs) = the engine's Christoffel C, and
-    Ṁ − 2C is skew."""
+def test_coriolis_from_the_tree_bias(tree):
+    """C from the Newton–Euler bias (``½ ∂b/∂q̇``, forward JVPs in q̇) = the engine's
+    Christoffel C (third derivatives of L), and Ṁ − 2C is skew with the composite-rigid-body M."""
     _, s = tree
     q, qd, _ = _states(s, 6)
     C_engine = np.asarray(s.coriolis_matrix(q, qd, form="engine"))

@@ -43,6 +43,7 @@ SCHEMA = {
         "cutoff_hz": Field(float, 0.0, "Butterworth cutoff, Hz (0: min(10 Hz, 0.2 × sample rate))"),
         "order": Field(int, 4, "filter order", positive=True),
         "savgol_half_window": Field(int, 25, "Savitzky–Golay half window, samples", positive=True),
+        "parallel": Field(bool, False, "Butterworth: fit the regressor low-passed as the torque is"),
         "trim": Field(int, -1, "samples trimmed at each end (-1: automatic)"),
         "downsample": Field(int, 1, "keep every k-th sample after filtering", positive=True),
     },
@@ -117,6 +118,7 @@ def run(prepared: dict, results, progress: bool = True) -> dict:
         physical_steps=phys["steps"],
         prior_weight=phys["prior_weight"],
         min_speed=cfg["min_speed"],
+        parallel_filter=flt["parallel"],
         seed=cfg["seed"],
     )
     result.write_into(results)
