@@ -704,9 +704,8 @@ def from_log(
         torque is (Gautier's parallel filtering), so that the filtered equations hold
         exactly for the linear-in-parameters model, also where the friction columns
         (``tanh(q̇/v)``) jump at a velocity reversal and the low-passed torque does not. On
-        the UR5 test log it halves the friction and damping biases (opt-in: the weakly
-        excited parameters then move by more between XLA's optimization levels than
-        without, not yet explained; docs/identification.md).
+        the UR5 test log it halves the friction and damping biases (opt-in for now;
+        docs/identification.md).
       true_params, true_offsets: the true values (tests, simulated logs): adds
         ``base_param_max_rel_error`` and ``excited_base_param_max_rel_error`` to the metrics.
       physical: run the physically consistent fit (else ``params`` are the WLS base values
