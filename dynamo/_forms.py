@@ -243,7 +243,7 @@ class ArticulatedBody(Form):
         compiled program for concrete parameters, in the graph for traced ones."""
         leaves = list(params.values())
         dtype = jnp.result_type(*leaves) if leaves else jnp.result_type(float)
-        if all(not isinstance(v, jax.core.Tracer) for v in leaves):
+        if is_concrete_tree(leaves):
             with jax.ensure_compile_time_eval():  # concrete, also when first called under a user's jit
                 inertias = _spatial_inertia_program(model, jnp.dtype(dtype).name)(params)
         else:

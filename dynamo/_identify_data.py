@@ -764,7 +764,8 @@ def from_log(
             f"{pre['report']['trimmed_each_end']}..), too few for {p_fit} parameters: need at least "
             f"{need} (10 equations per parameter)"
         )
-    if parallel_filter and pre["full"]["low"] is not None:
+    parallel_filter = bool(parallel_filter and pre["full"]["low"] is not None)  # Butterworth only
+    if parallel_filter:
         # the regressor filtered as the torque was (Gautier's parallel filtering): τ_f = low(Y) π
         # holds exactly for the linear-in-π model, also across the friction columns' jumps at
         # velocity reversals, which the low-passed torque smooths and tanh(q̇_f) does not
@@ -849,7 +850,7 @@ def from_log(
         "standard_error_inflation": float(inflation),
         "fitted_equations": int(rows.sum()),
         "min_speed": speed.tolist(),
-        "parallel_filter": bool(parallel_filter and pre["full"]["low"] is not None),
+        "parallel_filter": parallel_filter,
         "unidentifiable": list(base.unidentifiable),
         "preprocessing": pre["report"],
         "physical_fit": info,
